@@ -1,0 +1,92 @@
+"""Command line: ``nadare run | validate | scenarios`` (SPEC §6)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from nadare.scenario.load import ScenarioError
+
+app = typer.Typer(add_completion=False, no_args_is_help=False,
+                  help="nadare — dense flow snow avalanches with the MPS particle method.")
+
+DEFAULT_SCENARIO = "dambreak-2d"
+
+
+def _fail(message: str) -> None:
+    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def run(
+    scenario: Annotated[str | None, typer.Argument(
+        help="scenario file (TOML) or built-in name; default: the built-in default")] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", help="results directory (default results/NAME)")] = None,
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", "-s", help="override a key: --set numerics.spacing_m=0.01")] = None,
+    threads: Annotated[int | None, typer.Option(help="numba threads")] = None,
+    resume: Annotated[Path | None, typer.Option(
+        "--resume", help="continue the run in this results directory")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar or log")] = False,
+) -> None:
+    """Run a scenario and write its results directory."""
+    from nadare import runner
+
+    try:
+        if resume is not None:
+            path = runner.resume(resume, threads=threads, quiet=quiet)
+        else:
+            path = runner.run(scenario or DEFAULT_SCENARIO, out, set_ or [], threads,
+                              quiet=quiet)
+    except ScenarioError as exc:
+        _fail(str(exc))
+    import json
+
+    info = json.loads((path / "run.json").read_text())
+    typer.echo(f"{info['status']}: {info['reason']} — results in {path}")
+    if info["status"] == "failed":
+        raise typer.Exit(1)
+
+
+@app.command()
+def validate(
+    scenario: Annotated[str, typer.Argument(help="scenario file (TOML) or built-in name")],
+    set_: Annotated[list[str] | None, typer.Option("--set", "-s")] = None,
+) -> None:
+    """Check a scenario; print particle counts and estimates of memory and run time."""
+    from nadare.scenario.build import estimate, resolve
+    from nadare.scenario.load import load_scenario
+
+    try:
+        s = resolve(load_scenario(scenario, set_ or []))
+        e = estimate(s)
+    except ScenarioError as exc:
+        _fail(str(exc))
+    typer.echo(f"{s.name}: valid ({s.dimension}D, l0 = {s.numerics.spacing_m} m)")
+    typer.echo(f"  particles: {e['fluid']} fluid, {e['wall']} wall, {e['dummy']} dummy "
+               f"({e['total']} total)")
+    typer.echo(f"  neighbours per particle: ~{e['neighbors_per_particle']}")
+    typer.echo(f"  memory: ~{e['memory_bytes'] / 2**20:.0f} MiB")
+    typer.echo(f"  steps: ~{e['steps']}, run time: ~{e['run_time_s']:.0f} s on 2 cores "
+               "(rough: from the benchmark cost per particle-step)")
+
+
+@app.command()
+def scenarios() -> None:
+    """List the built-in scenarios."""
+    from nadare.scenario.load import builtin_names, load_scenario
+
+    for name in builtin_names():
+        s = load_scenario(name)
+        first = s.description.split(". ")[0].strip().rstrip(".")
+        marker = " (default)" if name == DEFAULT_SCENARIO else ""
+        typer.echo(f"{name}{marker}: {s.dimension}D — {first}")
+
+
+def main() -> None:  # pragma: no cover
+    app(sys.argv[1:])

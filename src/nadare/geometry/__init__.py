@@ -1,0 +1,1 @@
+"""Geometry: lattices, tanks and release shapes — maths only, no particles state."""

@@ -1,0 +1,1 @@
+"""Input/output: the only place file formats (HDF5, VTK, CSV, JSON) are handled."""

@@ -1,0 +1,1 @@
+"""Numba MPS kernels that know nothing about snow."""

@@ -1,0 +1,149 @@
+"""MPS differential operators on a CSR neighbour list (SPEC §4, eqs 11–14).
+
+All kernels take arrays and scalars only. Radii ``re`` are in metres; the neighbour list
+may have been built with a larger radius (pairs beyond ``re`` have zero weight).
+``d`` is the spatial dimension, ``n0`` the reference number density of the radius used.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from nadare.operators.kernel import weight
+
+
+@njit(cache=True, inline="always")
+def _distance(position, i, j):
+    r2 = 0.0
+    for k in range(position.shape[1]):
+        d = position[j, k] - position[i, k]
+        r2 += d * d
+    return np.sqrt(r2)
+
+
+@njit(parallel=True, cache=True)
+def number_density(position, offset, index, re):
+    """n_i = Σ_j w(|r_j − r_i|) (eq 14) and the neighbour count N_i within ``re``.
+
+    Returns (n, count): (n,) float64 and (n,) int32.
+    """
+    n = position.shape[0]
+    nd = np.zeros(n)
+    count = np.zeros(n, dtype=np.int32)
+    for i in prange(n):
+        s = 0.0
+        c = 0
+        for a in range(offset[i], offset[i + 1]):
+            r = _distance(position, i, index[a])
+            if r < re:
+                s += weight(r, re)
+                c += 1
+        nd[i] = s
+        count[i] = c
+    return nd, count
+
+
+@njit(parallel=True, cache=True)
+def fluid_neighbor_count(position, offset, index, is_fluid, re):
+    """Number of fluid neighbours within ``re`` of every particle, (n,) int32."""
+    n = position.shape[0]
+    count = np.zeros(n, dtype=np.int32)
+    for i in prange(n):
+        c = 0
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            if is_fluid[j] and _distance(position, i, j) < re:
+                c += 1
+        count[i] = c
+    return count
+
+
+@njit(parallel=True, cache=True)
+def viscous_acceleration(
+    position, velocity, offset, index, is_fluid, nu, nu_wall, re, n0, lam, out
+):
+    """Viscous acceleration ⟨ν∇²u⟩_i of fluid particles (Laplacian model, eq 12).
+
+        ⟨ν∇²u⟩_i = 2d/(λ n0) Σ_j ν_ij (u_j − u_i) w(r_ij)
+
+    ν_ij is the harmonic mean 2ν_iν_j/(ν_i+ν_j) for fluid pairs and ``nu_wall`` (m²/s)
+    for fluid–wall pairs (SPEC §2 table). Walls carry their own velocity (here zero,
+    no-slip). ``nu`` (n,) m²/s; result written into ``out`` (n, d), m/s², zero for walls.
+    """
+    n, dim = position.shape
+    coef = 2.0 * dim / (lam * n0)
+    for i in prange(n):
+        for k in range(dim):
+            out[i, k] = 0.0
+        if not is_fluid[i]:
+            continue
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            r = _distance(position, i, j)
+            if r >= re:
+                continue
+            if is_fluid[j]:
+                s = nu[i] + nu[j]
+                nij = 2.0 * nu[i] * nu[j] / s if s > 0.0 else 0.0
+            else:
+                nij = nu_wall
+            w = coef * nij * weight(r, re)
+            for k in range(dim):
+                out[i, k] += w * (velocity[j, k] - velocity[i, k])
+
+
+@njit(parallel=True, cache=True)
+def velocity_divergence(position, velocity, offset, index, re, n0):
+    """⟨∇·u⟩_i = d/n0 Σ_j (u_j − u_i)·(r_j − r_i)/|r_ij|² w(r_ij) (divergence model), 1/s."""
+    n, dim = position.shape
+    div = np.zeros(n)
+    for i in prange(n):
+        s = 0.0
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            r = _distance(position, i, j)
+            if r >= re:
+                continue
+            dot = 0.0
+            for k in range(dim):
+                dot += (velocity[j, k] - velocity[i, k]) * (position[j, k] - position[i, k])
+            s += dot / (r * r) * weight(r, re)
+        div[i] = dim / n0 * s
+    return div
+
+
+@njit(parallel=True, cache=True)
+def pressure_gradient(position, pressure, offset, index, is_fluid, in_pressure, re, n0, out):
+    """⟨∇p⟩_i of fluid particles (gradient model, eq 11, Koshizuka & Oka 1996):
+
+        ⟨∇p⟩_i = d/n0 Σ_j (p_j − p̂_i)/|r_ij|² (r_j − r_i) w(r_ij),
+        p̂_i = min(p_i, min_j p_j)
+
+    The minimum keeps the pair force repulsive (stability). Only particles that take part
+    in the pressure equation (``in_pressure``: fluid and wall, not dummy) contribute.
+    Result in Pa/m written into ``out`` (n, d), zero for non-fluid particles.
+    """
+    n, dim = position.shape
+    for i in prange(n):
+        for k in range(dim):
+            out[i, k] = 0.0
+        if not is_fluid[i]:
+            continue
+        pmin = pressure[i]
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            if in_pressure[j] and pressure[j] < pmin and _distance(position, i, j) < re:
+                pmin = pressure[j]
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            if not in_pressure[j]:
+                continue
+            r = _distance(position, i, j)
+            if r >= re:
+                continue
+            f = (pressure[j] - pmin) / (r * r) * weight(r, re)
+            for k in range(dim):
+                out[i, k] += f * (position[j, k] - position[i, k])
+        for k in range(dim):
+            out[i, k] *= dim / n0

@@ -1,0 +1,209 @@
+"""Pressure Poisson equation: free-surface detection, assembly and solvers (SPEC §4 steps 2–3).
+
+The Laplacian model (eq 12) gives, for every unknown particle i,
+
+    ⟨∇²p⟩_i = 2d/(λ n0) Σ_j (p_j − p_i) w(r_ij) = RHS_i
+
+which, multiplied by −1, is the symmetric positive definite system A p = b with
+a_ij = 2d/(λ n0) w(r_ij), A_ii = Σ_j a_ij, A_ij = −a_ij (j unknown), b_i = −RHS_i.
+Free-surface *fluid* particles are Dirichlet (p = 0) and appear only in A_ii. Wall
+particles that are not unknowns (on the free surface, or with no fluid near) and dummy
+particles are left out of the sums altogether (no Dirichlet sink): a wall standing above
+the fluid level must not pull the pressure of the fluid beside it towards zero, which
+otherwise drives a spurious upward flow along side walls. The matrix is kept matrix-free on the step's neighbour list: one float32
+coefficient per neighbour pair (exactly symmetric, since |r_ij| = |r_ji|).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from nadare.operators.kernel import weight
+from nadare.operators.mps import _distance
+
+
+@njit(parallel=True, cache=True)
+def classify_unknowns(
+    position, offset, index, number_density, count, is_fluid, in_pressure,
+    beta, n0, beta_count, count0, re_laplacian,
+):
+    """Which particles are unknowns of the pressure equation, (n,) uint8, and surface flags.
+
+    A particle of the system (fluid or wall) is on the free surface when
+    n*_i < β n0 (Koshizuka & Oka 1996) **or** N_i < β_N N0 (neighbour-count criterion,
+    after Tanaka & Masunaga 2010 / Lee et al. 2011): the second condition catches the
+    toe of a flow sliding over a wall, whose number density the wall particles fill up
+    although it has few neighbours on its open side. Wall particles with
+    no fluid particle within ``re_laplacian`` are also Dirichlet (p = 0): they cannot act
+    on the fluid, and skipping them makes the cost follow the flow.
+    Returns (unknown, surface), both (n,) uint8.
+    """
+    n = position.shape[0]
+    unknown = np.zeros(n, dtype=np.uint8)
+    surface = np.zeros(n, dtype=np.uint8)
+    for i in prange(n):
+        if not in_pressure[i]:
+            continue
+        if number_density[i] < beta * n0 or count[i] < beta_count * count0:
+            surface[i] = 1
+            continue
+        if not is_fluid[i]:
+            near = False
+            for a in range(offset[i], offset[i + 1]):
+                j = index[a]
+                if is_fluid[j] and _distance(position, i, j) < re_laplacian:
+                    near = True
+                    break
+            if not near:
+                continue
+        unknown[i] = 1
+    return unknown, surface
+
+
+@njit(parallel=True, cache=True)
+def assemble_poisson(position, offset, index, active, unknown, re, lam, n0, coeff, diag):
+    """Fill the pair coefficients a_ij (float32, per neighbour entry) and diagonal A_ii.
+
+    ``active``: particles that carry a pressure this step (fluid, and walls that are
+    unknowns); the others contribute nothing.
+    """
+    n, dim = position.shape
+    c = 2.0 * dim / (lam * n0)
+    for i in prange(n):
+        d = 0.0
+        for a in range(offset[i], offset[i + 1]):
+            coeff[a] = 0.0
+        if unknown[i]:
+            for a in range(offset[i], offset[i + 1]):
+                j = index[a]
+                if not active[j]:
+                    continue
+                r = _distance(position, i, j)
+                if r < re:
+                    v = c * weight(r, re)
+                    coeff[a] = v
+                    d += v
+        diag[i] = d
+
+
+@njit(parallel=True, cache=True)
+def _matvec(offset, index, coeff, diag, unknown, x, out):
+    n = x.shape[0]
+    for i in prange(n):
+        if not unknown[i]:
+            out[i] = 0.0
+            continue
+        s = diag[i] * x[i]
+        for a in range(offset[i], offset[i + 1]):
+            s -= coeff[a] * x[index[a]]
+        out[i] = s
+
+
+@njit(parallel=True, cache=True)
+def _dot(a, b):
+    s = 0.0
+    for i in prange(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True)
+def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter):
+    """Jacobi-preconditioned CG on the matrix-free system; ``x`` is the warm start and result.
+
+    Stops when ‖r‖ ≤ tol ‖b‖. Returns (iterations, relative residual).
+    """
+    n = b.shape[0]
+    inv = np.zeros(n)
+    for i in range(n):
+        if unknown[i] and diag[i] > 0.0:
+            inv[i] = 1.0 / diag[i]
+        else:
+            x[i] = 0.0
+    r = np.empty(n)
+    q = np.empty(n)
+    _matvec(offset, index, coeff, diag, unknown, x, q)
+    for i in range(n):
+        r[i] = b[i] - q[i] if unknown[i] else 0.0
+    bnorm = np.sqrt(_dot(b, b))
+    if bnorm == 0.0:
+        for i in range(n):
+            x[i] = 0.0
+        return 0, 0.0
+    z = r * inv
+    p = z.copy()
+    rz = _dot(r, z)
+    rel = np.sqrt(_dot(r, r)) / bnorm
+    it = 0
+    while rel > tol and it < max_iter:
+        _matvec(offset, index, coeff, diag, unknown, p, q)
+        alpha = rz / _dot(p, q)
+        _axpy2(x, r, p, q, alpha)
+        it += 1
+        rel = np.sqrt(_dot(r, r)) / bnorm
+        if rel <= tol:
+            break
+        rz_new = _precondition(r, inv, z)
+        beta = rz_new / rz
+        rz = rz_new
+        _update_direction(p, z, beta)
+    return it, rel
+
+
+@njit(parallel=True, cache=True)
+def _axpy2(x, r, p, q, alpha):
+    for i in prange(x.shape[0]):
+        x[i] += alpha * p[i]
+        r[i] -= alpha * q[i]
+
+
+@njit(parallel=True, cache=True)
+def _precondition(r, inv, z):
+    s = 0.0
+    for i in prange(r.shape[0]):
+        z[i] = r[i] * inv[i]
+        s += r[i] * z[i]
+    return s
+
+
+@njit(parallel=True, cache=True)
+def _update_direction(p, z, beta):
+    for i in prange(p.shape[0]):
+        p[i] = z[i] + beta * p[i]
+
+
+@dataclass
+class PoissonSystem:
+    """The assembled pressure equation of one step (arrays share the neighbour list's CSR)."""
+
+    offset: np.ndarray
+    index: np.ndarray
+    coeff: np.ndarray
+    diag: np.ndarray
+    unknown: np.ndarray
+    rhs: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(np.count_nonzero(self.unknown))
+
+    def to_scipy(self):
+        """The system restricted to its unknowns as a scipy CSR matrix (for AMG)."""
+        import scipy.sparse as sp
+
+        rows = np.flatnonzero(self.unknown)
+        local = -np.ones(self.unknown.shape[0], dtype=np.int64)
+        local[rows] = np.arange(rows.size)
+        counts = np.diff(self.offset)
+        row_of = np.repeat(np.arange(self.unknown.shape[0]), counts)
+        col = local[self.index]
+        keep = (local[row_of] >= 0) & (col >= 0) & (self.coeff != 0)
+        m = rows.size
+        off = sp.csr_matrix(
+            (-self.coeff[keep].astype(np.float64), (local[row_of[keep]], col[keep])),
+            shape=(m, m),
+        )
+        return (off + sp.diags(self.diag[rows])).tocsr(), rows

@@ -1,0 +1,87 @@
+"""Pressure solvers behind one interface, chosen by name (``numerics.pressure_solver``).
+
+- ``cg``: Jacobi-preconditioned conjugate gradients in numba, matrix-free on the
+  neighbour list, warm-started from the previous pressure (default; see
+  benchmarks/RESULTS.md for the comparison).
+- ``amg``: scipy CG preconditioned by a pyamg smoothed-aggregation hierarchy built each
+  step on the assembled CSR matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from nadare.operators.pressure import PoissonSystem, conjugate_gradient
+
+
+@dataclass
+class SolveResult:
+    iterations: int
+    residual: float
+    converged: bool
+
+
+class PressureSolver(Protocol):
+    def solve(self, system: PoissonSystem, x: np.ndarray) -> SolveResult:
+        """Solve in place: ``x`` holds the warm start on entry and the pressure (Pa) on exit."""
+
+
+@dataclass
+class JacobiCG:
+    tolerance: float
+    max_iterations: int
+
+    def solve(self, system: PoissonSystem, x: np.ndarray) -> SolveResult:
+        it, rel = conjugate_gradient(
+            system.offset, system.index, system.coeff, system.diag, system.unknown,
+            system.rhs, x, self.tolerance, self.max_iterations,
+        )
+        return SolveResult(int(it), float(rel), bool(rel <= self.tolerance))
+
+
+@dataclass
+class AMGCG:
+    tolerance: float
+    max_iterations: int
+
+    def solve(self, system: PoissonSystem, x: np.ndarray) -> SolveResult:
+        import pyamg
+        import scipy.sparse.linalg as spla
+
+        matrix, rows = system.to_scipy()
+        x[system.unknown == 0] = 0.0
+        if rows.size == 0:
+            return SolveResult(0, 0.0, True)
+        b = system.rhs[rows]
+        bnorm = float(np.linalg.norm(b))
+        if bnorm == 0.0:
+            x[:] = 0.0
+            return SolveResult(0, 0.0, True)
+        ml = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric")
+        count = [0]
+
+        def tick(_):
+            count[0] += 1
+
+        sol, _ = spla.cg(
+            matrix, b, x0=x[rows], rtol=self.tolerance, maxiter=self.max_iterations,
+            M=ml.aspreconditioner(), callback=tick,
+        )
+        x[rows] = sol
+        rel = float(np.linalg.norm(b - matrix @ sol) / bnorm)
+        return SolveResult(count[0], rel, bool(rel <= self.tolerance * 1.0001))
+
+
+SOLVERS = {"cg": JacobiCG, "amg": AMGCG}
+
+
+def make_solver(name: str, tolerance: float, max_iterations: int) -> PressureSolver:
+    """The pressure solver registered as ``name``."""
+    try:
+        cls = SOLVERS[name]
+    except KeyError:
+        raise ValueError(f"unknown pressure solver {name!r}; choose from {sorted(SOLVERS)}")
+    return cls(tolerance=tolerance, max_iterations=max_iterations)

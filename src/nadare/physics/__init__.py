@@ -1,0 +1,1 @@
+"""Concrete physics models (rheology, collision), each behind a small interface."""

@@ -1,0 +1,145 @@
+"""Build the objects of a run from a validated :class:`Scenario`.
+
+Physics checks that need the geometry (empty release, release outside the tank,
+too many particles) are made here and name the scenario key they concern.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nadare.geometry.lattice import lattice_points
+from nadare.geometry.walls import BoxTank, WallSource, wall_layer_count
+from nadare.operators.kernel import ReferenceValues, lattice_offsets, reference_values
+from nadare.operators.solvers import make_solver
+from nadare.physics.collision import Collision
+from nadare.physics.rheology import RHEOLOGIES
+from nadare.scenario.load import ScenarioError
+from nadare.scenario.schema import Scenario
+from nadare.state import Kind, Particles
+from nadare.step.semi_implicit import SemiImplicitStep, StepSettings
+
+
+def resolve(scenario: Scenario) -> Scenario:
+    """A copy with every derived default written out (saved with the results)."""
+    s = scenario.model_copy(deep=True)
+    if s.numerics.re_laplacian is None:
+        s.numerics.re_laplacian = s.re_laplacian
+    if s.material.wall_viscosity_m2_s is None:
+        s.material.wall_viscosity_m2_s = s.material.viscosity_m2_s
+    if s.output.checkpoint_interval_s is None:
+        s.output.checkpoint_interval_s = s.numerics.end_time_s / 4.0
+    return s
+
+
+@dataclass
+class Geometry:
+    walls: WallSource
+    fluid: np.ndarray
+    wall: np.ndarray
+    wall_kind: np.ndarray
+    reference: ReferenceValues
+    layers: int
+
+
+def build_geometry(s: Scenario) -> Geometry:
+    """Lattice-filled release and wall particles, with the lattice reference values."""
+    l0 = s.numerics.spacing_m
+    ref = reference_values(l0, s.dimension, s.numerics.re_density * l0, s.re_laplacian * l0)
+    tank = BoxTank(np.asarray(s.domain.size_m, dtype=float))
+    layers = wall_layer_count(l0, ref.re_density, ref.re_laplacian)
+    if s.numerics.wall_layers > layers:
+        raise ScenarioError(f"numerics.wall_layers = {s.numerics.wall_layers} exceeds the "
+                            f"{layers} wall+dummy layers the radii need")
+    blocks = []
+    for i, region in enumerate(s.release):
+        lo, hi = np.asarray(region.min_m), np.asarray(region.max_m)
+        inner_hi = tank.size
+        if np.any(lo < -1e-12) or np.any(hi[:-1] > inner_hi[:-1] + 1e-12):
+            raise ScenarioError(
+                f"release[{i}]: box {region.min_m}–{region.max_m} m is not inside the tank "
+                f"[0, {s.domain.size_m}] m (domain.size_m)")
+        pts = lattice_points(lo, hi, l0)
+        if pts.shape[0] == 0:
+            raise ScenarioError(
+                f"release[{i}]: the box {region.min_m}–{region.max_m} m holds no particle "
+                f"at numerics.spacing_m = {l0} m (the release is empty)")
+        blocks.append(pts)
+    fluid = np.unique(np.concatenate(blocks), axis=0)
+    wall, wall_kind = tank.wall_particles(l0, layers, s.numerics.wall_layers)
+    return Geometry(tank, fluid, wall, wall_kind, ref, layers)
+
+
+def estimate(s: Scenario) -> dict:
+    """Particle counts, memory and run-time estimates without building the state."""
+    geo = build_geometry(s)
+    l0 = s.numerics.spacing_m
+    n = geo.fluid.shape[0] + geo.wall.shape[0]
+    radius = max(s.numerics.re_density, s.re_laplacian) + s.numerics.neighbor_skin
+    pairs = lattice_offsets(l0, s.dimension, radius * l0).shape[0]
+    bytes_per_particle = 8 * (6 * s.dimension + 14) + pairs * (4 + 4)
+    height = max(r.max_m[-1] - r.min_m[-1] for r in s.release)
+    speed = max(np.sqrt(2 * abs(s.numerics.gravity_m_s2) * height), 1e-3)
+    dt = min(s.numerics.max_dt_s, s.numerics.courant * l0 / speed)
+    steps = int(np.ceil(s.numerics.end_time_s / dt))
+    us_per_particle_step = COST_US_PER_PARTICLE_STEP[s.dimension]
+    return {
+        "fluid": int(geo.fluid.shape[0]),
+        "wall": int(np.count_nonzero(geo.wall_kind == Kind.WALL)),
+        "dummy": int(np.count_nonzero(geo.wall_kind == Kind.DUMMY)),
+        "total": int(n),
+        "neighbors_per_particle": int(pairs),
+        "memory_bytes": int(n * bytes_per_particle),
+        "steps": steps,
+        "run_time_s": steps * n * us_per_particle_step * 1e-6,
+    }
+
+
+#: Measured cost (µs per particle-step, 2 threads, see benchmarks/RESULTS.md) used by
+#: ``nadare validate`` for its run-time estimate.
+COST_US_PER_PARTICLE_STEP = {2: 3.0, 3: 8.0}
+
+
+def build_particles(s: Scenario, geo: Geometry) -> Particles:
+    n = geo.fluid.shape[0] + geo.wall.shape[0]
+    if n > s.limits.max_particles:
+        raise ScenarioError(
+            f"{n} particles exceed limits.max_particles = {s.limits.max_particles}; "
+            f"a spacing of about {suggest_spacing(s, n):.4g} m would fit "
+            "(numerics.spacing_m)")
+    position = np.concatenate([geo.fluid, geo.wall])
+    kind = np.concatenate([np.full(geo.fluid.shape[0], Kind.FLUID, np.int8), geo.wall_kind])
+    return Particles.from_arrays(position, kind)
+
+
+def suggest_spacing(s: Scenario, n: int) -> float:
+    return s.numerics.spacing_m * (n / s.limits.max_particles) ** (1.0 / s.dimension) * 1.05
+
+
+def build_step(s: Scenario, ref: ReferenceValues) -> SemiImplicitStep:
+    num, mat = s.numerics, s.material
+    gravity = np.zeros(s.dimension)
+    gravity[-1] = -num.gravity_m_s2
+    settings = StepSettings(
+        density=mat.density_kg_m3,
+        gravity=gravity,
+        surface_beta=num.surface_beta,
+        surface_count_beta=num.surface_count_beta,
+        source_mode=num.pressure_source,
+        source_relaxation=num.source_relaxation,
+        neighbor_skin=num.neighbor_skin * num.spacing_m,
+        clip_negative_pressure=num.clip_negative_pressure,
+        reorder_every=num.reorder_every,
+        wall_surface=num.wall_surface,
+    )
+    rheology = RHEOLOGIES[mat.rheology](
+        viscosity=mat.viscosity_m2_s,
+        wall_viscosity=(mat.wall_viscosity_m2_s
+                        if mat.wall_viscosity_m2_s is not None else mat.viscosity_m2_s),
+    )
+    solver = make_solver(num.pressure_solver, num.pressure_tolerance,
+                         num.pressure_max_iterations)
+    collision = Collision(num.collision_distance * num.spacing_m, num.collision_restitution)
+    return SemiImplicitStep(ref, settings, rheology, solver, collision)

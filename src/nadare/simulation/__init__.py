@@ -1,0 +1,1 @@
+"""The time loop: stopping, schedules, diagnostics, failure detection."""

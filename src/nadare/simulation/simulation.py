@@ -1,0 +1,239 @@
+"""Simulation: the time loop around a step object (after Oceananigans' Simulation).
+
+The loop chooses Δt (Courant, diffusion, output times), advances, checks the new state
+(NaN, particles leaving the domain, Courant limit broken), records diagnostics and calls
+the output writers on their schedules. Writers are injected, so this module knows
+nothing of file formats.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from nadare.simulation import diagnostics as diag
+from nadare.simulation.schedule import TimeInterval
+from nadare.state import Kind, Particles
+from nadare.step.semi_implicit import SemiImplicitStep, StepInfo
+from nadare.step.timestep import stable_dt
+
+log = logging.getLogger("nadare")
+
+
+class SimulationFailed(RuntimeError):
+    """The run became unusable; ``step`` and ``time`` say where."""
+
+    def __init__(self, reason: str, step: int, time: float) -> None:
+        super().__init__(f"step {step}, t = {time:.6g} s: {reason}")
+        self.reason = reason
+        self.step = step
+        self.time = time
+
+
+class Writer(Protocol):
+    schedule: TimeInterval
+
+    def write(self, sim: Simulation, row: dict[str, float]) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass
+class RunSettings:
+    """Time-loop parameters (SI). ``bounds``: the box (m) fluid must stay in."""
+
+    end_time: float
+    spacing: float
+    courant: float
+    max_dt: float
+    min_dt: float
+    fail_courant: float
+    diffusion_number: float
+    particle_mass: float
+    flow_axis: int
+    front_min_fluid_neighbors: int
+    bounds: tuple[np.ndarray, np.ndarray]
+
+
+@dataclass
+class Totals:
+    """Accumulated over the run (saved in checkpoints so resumed runs report all of it)."""
+
+    steps: int = 0
+    iterations: int = 0
+    max_iterations: int = 0
+    unconverged_steps: int = 0
+    collisions: int = 0
+    particle_steps: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+    density_ratio_first: float = float("nan")
+    density_ratio_last: float = float("nan")
+    density_ratio_min: float = float("inf")
+    density_ratio_max: float = float("-inf")
+
+    def add(self, info: StepInfo, n: int, ratio: float) -> None:
+        self.steps += 1
+        self.iterations += info.iterations
+        self.max_iterations = max(self.max_iterations, info.iterations)
+        self.unconverged_steps += 0 if info.converged else 1
+        self.collisions += info.collisions
+        self.particle_steps += n
+        for k, v in info.timings.items():
+            self.timings[k] = self.timings.get(k, 0.0) + v
+        if np.isfinite(ratio):
+            if not np.isfinite(self.density_ratio_first):
+                self.density_ratio_first = ratio
+            self.density_ratio_last = ratio
+            self.density_ratio_min = min(self.density_ratio_min, ratio)
+            self.density_ratio_max = max(self.density_ratio_max, ratio)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Totals:
+        return cls(**data)
+
+
+class Simulation:
+    def __init__(self, particles: Particles, stepper: SemiImplicitStep, settings: RunSettings,
+                 writers: list[Writer] | None = None, progress=None) -> None:
+        self.particles = particles
+        self.stepper = stepper
+        self.settings = settings
+        self.writers = list(writers or [])
+        self.progress = progress
+        self.time = 0.0
+        self.step = 0
+        self.dt = 0.0
+        self.totals = Totals()
+        self.last_info = StepInfo()
+        self.fluid_count = particles.count(Kind.FLUID)
+        self.status = "created"
+        self.reason = ""
+        self.failure: SimulationFailed | None = None
+        self.wall_time = 0.0
+
+    # -- time step ---------------------------------------------------------------------
+    def choose_dt(self) -> float:
+        s = self.settings
+        rheo = self.stepper.rheology
+        dt = stable_dt(diag.max_speed(self.particles), s.spacing, s.courant, s.max_dt,
+                       rheo.max_viscosity(), s.diffusion_number)
+        dt = min(dt, s.end_time - self.time)
+        for w in self.writers:
+            dt = w.schedule.limit_dt(self.time, dt)
+        if dt < s.min_dt and s.end_time - self.time > s.min_dt:
+            raise SimulationFailed(
+                f"time step {dt:.3g} s fell below numerics.min_dt_s = {s.min_dt:.3g} s "
+                f"(max speed {diag.max_speed(self.particles):.3g} m/s)", self.step, self.time)
+        return dt
+
+    # -- checks ------------------------------------------------------------------------
+    def check(self, dt: float) -> None:
+        p, s = self.particles, self.settings
+        for name in ("position", "velocity", "pressure"):
+            values = getattr(p, name)
+            bad = ~np.isfinite(values.reshape(p.n, -1)).all(axis=1)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise SimulationFailed(
+                    f"{name} is not finite for {int(bad.sum())} particles "
+                    f"(first: id {int(p.id[i])}, kind {Kind(int(p.kind[i])).name})",
+                    self.step, self.time)
+        fluid = p.kind == Kind.FLUID
+        lo, hi = s.bounds
+        out = fluid & ((p.position < lo).any(axis=1) | (p.position > hi).any(axis=1))
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            raise SimulationFailed(
+                f"{int(out.sum())} fluid particles left the domain "
+                f"(first: id {int(p.id[i])} at {np.round(p.position[i], 4).tolist()} m, "
+                f"domain {np.round(lo, 4).tolist()}–{np.round(hi, 4).tolist()} m)",
+                self.step, self.time)
+        courant = diag.max_speed(p) * dt / s.spacing
+        if courant > s.fail_courant:
+            raise SimulationFailed(
+                f"Courant number {courant:.3g} after the step exceeds "
+                f"numerics.fail_courant = {s.fail_courant} (the flow blew up)",
+                self.step, self.time)
+
+    # -- diagnostics -------------------------------------------------------------------
+    def row(self) -> dict[str, float]:
+        p, s = self.particles, self.settings
+        st = self.stepper
+        ratio = diag.interior_density_ratio(st.last_number_density, st.last_surface, p.kind,
+                                            st.ref.n0_density)
+        return {
+            "t": self.time,
+            "step": self.step,
+            "dt": self.dt,
+            "fluid": p.count(Kind.FLUID),
+            "max_speed": diag.max_speed(p),
+            "kinetic_energy": diag.kinetic_energy(p, s.particle_mass),
+            "front": diag.front_position(p, st.neighbors, s.flow_axis, st.ref.re_density,
+                                         s.front_min_fluid_neighbors, s.spacing),
+            "max_pressure": float(p.pressure[p.kind == Kind.FLUID].max(initial=0.0)),
+            "cg_iterations": self.last_info.iterations,
+            "cg_residual": self.last_info.residual,
+            "surface": self.last_info.surface,
+            "density_ratio": ratio,
+        }
+
+    def fire_writers(self, row: dict[str, float], force: bool = False) -> None:
+        for w in self.writers:
+            if force or w.schedule.due(self.time):
+                w.write(self, row)
+                w.schedule.fired(self.time)
+
+    # -- the loop ----------------------------------------------------------------------
+    def run(self, max_steps: int | None = None) -> str:
+        """Advance to end_time (or ``max_steps`` more steps); returns the final status."""
+        self.status = "running"
+        start = time.perf_counter()
+        steps_here = 0
+        try:
+            if self.step == 0:
+                self.fire_writers(self.row())
+            while self.time < self.settings.end_time - 1e-12:
+                if max_steps is not None and steps_here >= max_steps:
+                    self.status = "interrupted"
+                    self.reason = f"stopped after {max_steps} steps as asked"
+                    break
+                self.dt = self.choose_dt()
+                self.last_info = self.stepper.advance(self.particles, self.dt)
+                self.time += self.dt
+                self.step += 1
+                steps_here += 1
+                self.check(self.dt)
+                row = self.row()
+                self.totals.add(self.last_info, self.particles.n, row["density_ratio"])
+                if self.particles.count(Kind.FLUID) != self.fluid_count:
+                    raise SimulationFailed("the fluid particle count changed", self.step,
+                                           self.time)
+                self.fire_writers(row)
+                if self.progress is not None:
+                    self.progress(self)
+            else:
+                self.status = "completed"
+                self.reason = f"reached end_time_s = {self.settings.end_time} s"
+        except SimulationFailed as exc:
+            self.status = "failed"
+            self.reason = exc.reason
+            self.failure = exc
+            log.error("run failed at %s", exc)
+        except KeyboardInterrupt:
+            self.status = "interrupted"
+            self.reason = "interrupted by the user (resume with --resume)"
+            log.warning(self.reason)
+        finally:
+            self.wall_time += time.perf_counter() - start
+        return self.status
+
+    def close(self) -> None:
+        for w in self.writers:
+            w.close()

@@ -1,0 +1,1 @@
+"""The semi-implicit MPS time step and its time-step control."""
