@@ -10,8 +10,11 @@ import typer
 
 from nadare.scenario.load import ScenarioError
 
-app = typer.Typer(add_completion=False, no_args_is_help=False,
-                  help="nadare — dense flow snow avalanches with the MPS particle method.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=False,
+    help="nadare — dense flow snow avalanches with the MPS particle method.",
+)
 
 DEFAULT_SCENARIO = "dambreak-2d"
 
@@ -23,15 +26,21 @@ def _fail(message: str) -> None:
 
 @app.command()
 def run(
-    scenario: Annotated[str | None, typer.Argument(
-        help="scenario file (TOML) or built-in name; default: the built-in default")] = None,
-    out: Annotated[Path | None, typer.Option(
-        "--out", "-o", help="results directory (default results/NAME)")] = None,
-    set_: Annotated[list[str] | None, typer.Option(
-        "--set", "-s", help="override a key: --set numerics.spacing_m=0.01")] = None,
+    scenario: Annotated[
+        str | None,
+        typer.Argument(help="scenario file (TOML) or built-in name; default: the built-in default"),
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="results directory (default results/NAME)")
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", "-s", help="override a key: --set numerics.spacing_m=0.01"),
+    ] = None,
     threads: Annotated[int | None, typer.Option(help="numba threads")] = None,
-    resume: Annotated[Path | None, typer.Option(
-        "--resume", help="continue the run in this results directory")] = None,
+    resume: Annotated[
+        Path | None, typer.Option("--resume", help="continue the run in this results directory")
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar or log")] = False,
 ) -> None:
     """Run a scenario and write its results directory."""
@@ -41,8 +50,7 @@ def run(
         if resume is not None:
             path = runner.resume(resume, threads=threads, quiet=quiet)
         else:
-            path = runner.run(scenario or DEFAULT_SCENARIO, out, set_ or [], threads,
-                              quiet=quiet)
+            path = runner.run(scenario or DEFAULT_SCENARIO, out, set_ or [], threads, quiet=quiet)
     except ScenarioError as exc:
         _fail(str(exc))
     import json
@@ -68,12 +76,16 @@ def validate(
     except ScenarioError as exc:
         _fail(str(exc))
     typer.echo(f"{s.name}: valid ({s.dimension}D, l0 = {s.numerics.spacing_m} m)")
-    typer.echo(f"  particles: {e['fluid']} fluid, {e['wall']} wall, {e['dummy']} dummy "
-               f"({e['total']} total)")
+    typer.echo(
+        f"  particles: {e['fluid']} fluid, {e['wall']} wall, {e['dummy']} dummy "
+        f"({e['total']} total)"
+    )
     typer.echo(f"  neighbours per particle: ~{e['neighbors_per_particle']}")
     typer.echo(f"  memory: ~{e['memory_bytes'] / 2**20:.0f} MiB")
-    typer.echo(f"  steps: ~{e['steps']}, run time: ~{e['run_time_s']:.0f} s on 2 cores "
-               "(rough: from the benchmark cost per particle-step)")
+    typer.echo(
+        f"  steps: ~{e['steps']}, run time: ~{e['run_time_s']:.0f} s on 2 cores "
+        "(rough: from the benchmark cost per particle-step)"
+    )
 
 
 @app.command()

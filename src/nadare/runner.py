@@ -13,7 +13,7 @@ import numpy as np
 
 from nadare import __version__
 from nadare.analysis.figures import plot_particles, plot_timeseries
-from nadare.io.checkpoint import read_checkpoint
+from nadare.io.checkpoint import read_checkpoint, write_checkpoint
 from nadare.io.results import (
     CheckpointWriter,
     ResultsDirectory,
@@ -36,8 +36,10 @@ def _setup_logging(results: ResultsDirectory, quiet: bool) -> logging.Handler:
     handler = logging.FileHandler(results.file("run.log"))
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
     log.addHandler(handler)
-    if not quiet and not any(isinstance(h, logging.StreamHandler)
-                             and not isinstance(h, logging.FileHandler) for h in log.handlers):
+    if not quiet and not any(
+        isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler)
+        for h in log.handlers
+    ):
         console = logging.StreamHandler()
         console.setFormatter(logging.Formatter("%(levelname)s %(message)s"))
         log.addHandler(console)
@@ -49,8 +51,14 @@ def _figure_callback(spacing: float, name: str):
         p = sim.particles
         speed = np.sqrt((p.velocity**2).sum(axis=1))
         plot_particles(
-            sim.results.file(f"figures/snapshot_{index:05d}.png"), p.position, p.kind, speed,
-            "speed (m/s)", f"{name}  t = {sim.time:.3f} s", spacing)
+            sim.results.file(f"figures/snapshot_{index:05d}.png"),
+            p.position,
+            p.kind,
+            speed,
+            "speed (m/s)",
+            f"{name}  t = {sim.time:.3f} s",
+            spacing,
+        )
 
     return draw
 
@@ -64,9 +72,13 @@ class _Progress:
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=end_time, initial=start, unit="s(sim)", disable=None,
-                            bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s "
-                                       "[{elapsed}<{remaining}{postfix}]")
+            self.bar = tqdm(
+                total=end_time,
+                initial=start,
+                unit="s(sim)",
+                disable=None,
+                bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}{postfix}]",
+            )
         self.next_log = 0.1 * end_time * (int(start / (0.1 * end_time)) + 1)
         self.wall0 = time.perf_counter()
         self.steps0: int | None = None
@@ -79,9 +91,14 @@ class _Progress:
             self.bar.update(sim.time - self.bar.n)
             self.bar.set_postfix_str(f"{rate:.1f} steps/s, dt={sim.dt:.2e}", refresh=False)
         if sim.time >= self.next_log - 1e-12:
-            log.info("t = %.4g s (%.0f %%), step %d, %.1f steps/s, max speed %.3g m/s",
-                     sim.time, 100 * sim.time / self.end_time, sim.step, rate,
-                     max_speed(sim.particles))
+            log.info(
+                "t = %.4g s (%.0f %%), step %d, %.1f steps/s, max speed %.3g m/s",
+                sim.time,
+                100 * sim.time / self.end_time,
+                sim.step,
+                rate,
+                max_speed(sim.particles),
+            )
             self.next_log += 0.1 * self.end_time
 
     def close(self) -> None:
@@ -97,24 +114,39 @@ def _run_settings(s: Scenario, geo) -> RunSettings:
     hi = hi + margin
     axis = {"x": 0, "y": 1}[s.output.flow_axis]
     return RunSettings(
-        end_time=s.numerics.end_time_s, spacing=l0, courant=s.numerics.courant,
-        max_dt=s.numerics.max_dt_s, min_dt=s.numerics.min_dt_s,
-        fail_courant=s.numerics.fail_courant, diffusion_number=s.numerics.diffusion_number,
-        particle_mass=s.material.density_kg_m3 * l0**s.dimension, flow_axis=axis,
-        front_min_fluid_neighbors=s.output.front_min_fluid_neighbors, bounds=(lo, hi),
+        end_time=s.numerics.end_time_s,
+        spacing=l0,
+        courant=s.numerics.courant,
+        max_dt=s.numerics.max_dt_s,
+        min_dt=s.numerics.min_dt_s,
+        fail_courant=s.numerics.fail_courant,
+        diffusion_number=s.numerics.diffusion_number,
+        particle_mass=s.material.density_kg_m3 * l0**s.dimension,
+        flow_axis=axis,
+        front_min_fluid_neighbors=s.output.front_min_fluid_neighbors,
+        bounds=(lo, hi),
     )
 
 
 def _meta(sim) -> dict:
     return {
-        "time": sim.time, "step": sim.step, "steps_done": sim.stepper.steps_done,
-        "totals": sim.totals.to_dict(), "wall_time": sim.wall_time,
+        "time": sim.time,
+        "step": sim.step,
+        "steps_done": sim.stepper.steps_done,
+        "totals": sim.totals.to_dict(),
+        "wall_time": sim.wall_time,
     }
 
 
-def run(scenario: Scenario | str | Path, out: Path | None = None,
-        overrides: list[str] | None = None, threads: int | None = None,
-        max_steps: int | None = None, quiet: bool = False, progress: bool = True) -> Path:
+def run(
+    scenario: Scenario | str | Path,
+    out: Path | None = None,
+    overrides: list[str] | None = None,
+    threads: int | None = None,
+    max_steps: int | None = None,
+    quiet: bool = False,
+    progress: bool = True,
+) -> Path:
     """Run a scenario (object, file or built-in name) and return its results directory.
 
     Everything that can be checked is checked before anything is written.
@@ -132,8 +164,13 @@ def run(scenario: Scenario | str | Path, out: Path | None = None,
     return _execute(s, geo, particles, results, threads, max_steps, quiet, progress, None)
 
 
-def resume(directory: Path, threads: int | None = None, max_steps: int | None = None,
-           quiet: bool = False, progress: bool = True) -> Path:
+def resume(
+    directory: Path,
+    threads: int | None = None,
+    max_steps: int | None = None,
+    quiet: bool = False,
+    progress: bool = True,
+) -> Path:
     """Continue the run in ``directory`` from its checkpoint."""
     results = ResultsDirectory(Path(directory))
     if not results.file("checkpoint.h5").exists():
@@ -156,9 +193,12 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
         resume_time = None if meta is None else float(meta["time"])
         writers = [
             TimeseriesWriter(results, s.output.timeseries_interval_s, append=meta is not None),
-            SnapshotWriter(results, s.output.snapshot_interval_s,
-                           _figure_callback(s.numerics.spacing_m, s.name)
-                           if s.output.figures else None, resume_time),
+            SnapshotWriter(
+                results,
+                s.output.snapshot_interval_s,
+                _figure_callback(s.numerics.spacing_m, s.name) if s.output.figures else None,
+                resume_time,
+            ),
             CheckpointWriter(results, s.output.checkpoint_interval_s, _meta),
         ]
         bar = _Progress(s.numerics.end_time_s, resume_time or 0.0, progress and not quiet)
@@ -174,21 +214,37 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
                 w.schedule.fired(sim.time)
             log.info("resuming %s at t = %.6g s, step %d", s.name, sim.time, sim.step)
         else:
-            log.info("%s: %d fluid, %d wall, %d dummy particles; l0 = %g m; n0 = %.4f, "
-                     "λ = %.4g m²", s.name, particles.count(Kind.FLUID),
-                     particles.count(Kind.WALL), particles.count(Kind.DUMMY),
-                     s.numerics.spacing_m, geo.reference.n0_density,
-                     geo.reference.lambda_laplacian)
-        summary = _summary(s, sim, threads, started)
-        results.write_json("run.json", summary)
+            log.info(
+                "%s: %d fluid, %d wall, %d dummy particles; l0 = %g m; n0 = %.4f, λ = %.4g m²",
+                s.name,
+                particles.count(Kind.FLUID),
+                particles.count(Kind.WALL),
+                particles.count(Kind.DUMMY),
+                s.numerics.spacing_m,
+                geo.reference.n0_density,
+                geo.reference.lambda_laplacian,
+            )
+        sim.status = "running"
+        results.write_json("run.json", _summary(s, sim, threads, started))
         status = sim.run(max_steps=max_steps)
+        if status == "completed":
+            snapshots = writers[1]
+            if not snapshots.entries or snapshots.entries[-1][0] < sim.time - 1e-12:
+                snapshots.write(sim, sim.row())
+            write_checkpoint(results.file("checkpoint.h5"), sim.particles, _meta(sim))
         sim.close()
         bar.close()
         results.write_json("run.json", _summary(s, sim, threads, started))
         if s.output.figures and results.file("timeseries.csv").exists():
             plot_timeseries(results.path)
-        log.info("%s: %s — %s (%d steps, %.1f s wall)", s.name, status, sim.reason, sim.step,
-                 sim.wall_time)
+        log.info(
+            "%s: %s — %s (%d steps, %.1f s wall)",
+            s.name,
+            status,
+            sim.reason,
+            sim.step,
+            sim.wall_time,
+        )
     finally:
         log.removeHandler(handler)
         handler.close()
@@ -211,10 +267,15 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
         "steps": sim.step,
         "wall_time_s": sim.wall_time,
         "threads": threads or int(os.environ.get("NUMBA_NUM_THREADS", 0)) or os.cpu_count(),
-        "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "cpus": os.cpu_count()},
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "cpus": os.cpu_count(),
+        },
         "particles": {
-            "total": p.n, "fluid": p.count(Kind.FLUID), "wall": p.count(Kind.WALL),
+            "total": p.n,
+            "fluid": p.count(Kind.FLUID),
+            "wall": p.count(Kind.WALL),
             "dummy": p.count(Kind.DUMMY),
         },
         "timings_s": tot.timings,
@@ -226,12 +287,17 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
         },
         "collisions": tot.collisions,
         "interior_density_ratio": {
-            "first": tot.density_ratio_first, "last": tot.density_ratio_last,
+            "first": tot.density_ratio_first,
+            "last": tot.density_ratio_last,
             "drift": tot.density_ratio_last - tot.density_ratio_first,
-            "min": tot.density_ratio_min, "max": tot.density_ratio_max,
+            "min": tot.density_ratio_min,
+            "max": tot.density_ratio_max,
         },
     }
     if sim.failure is not None:
-        data["failure"] = {"step": sim.failure.step, "time_s": sim.failure.time,
-                           "reason": sim.failure.reason}
+        data["failure"] = {
+            "step": sim.failure.step,
+            "time_s": sim.failure.time,
+            "reason": sim.failure.reason,
+        }
     return data

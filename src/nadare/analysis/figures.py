@@ -14,8 +14,15 @@ from nadare.io.tables import read_table  # noqa: E402
 from nadare.state import Kind  # noqa: E402
 
 
-def plot_particles(path: Path, position: np.ndarray, kind: np.ndarray, value: np.ndarray,
-                   label: str, title: str, spacing: float) -> None:
+def plot_particles(
+    path: Path,
+    position: np.ndarray,
+    kind: np.ndarray,
+    value: np.ndarray,
+    label: str,
+    title: str,
+    spacing: float,
+) -> None:
     """Side view (x–z) of the particles: fluid coloured by ``value``, walls grey.
 
     In 3D all particles are projected on the x–z plane (fluid drawn over walls).
@@ -45,8 +52,10 @@ def plot_timeseries(results: Path) -> Path:
     t = np.asarray(table["t"])
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True, dpi=110)
     for ax, key, label in zip(
-        axes, ["front", "max_speed", "kinetic_energy"],
-        ["front position (m)", "max speed (m/s)", "kinetic energy (J or J/m)"], strict=True,
+        axes,
+        ["front", "max_speed", "kinetic_energy"],
+        ["front position (m)", "max speed (m/s)", "kinetic energy (J or J/m)"],
+        strict=True,
     ):
         ax.plot(t, table[key])
         ax.set_ylabel(label)

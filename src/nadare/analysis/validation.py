@@ -31,10 +31,16 @@ class SurgeFrontComparison:
     max_relative_error: float
 
 
-def compare_surge_front(t: np.ndarray, front: np.ndarray, reference: dict[str, np.ndarray],
-                        a: float = MARTIN_MOYCE_A, g: float = 9.81,
-                        align_Z: float = 1.44, align_T: float = 1.19,
-                        window: tuple[float, float] = (0.8, 2.8)) -> SurgeFrontComparison:
+def compare_surge_front(
+    t: np.ndarray,
+    front: np.ndarray,
+    reference: dict[str, np.ndarray],
+    a: float = MARTIN_MOYCE_A,
+    g: float = 9.81,
+    align_Z: float = 1.44,
+    align_T: float = 1.19,
+    window: tuple[float, float] = (0.8, 2.8),
+) -> SurgeFrontComparison:
     """Z = x_front/a against T = t √(2g/a) (Martin & Moyce 1952, Table 2).
 
     Time is shifted so that the simulated front passes ``align_Z`` at ``align_T``
@@ -52,9 +58,11 @@ def compare_surge_front(t: np.ndarray, front: np.ndarray, reference: dict[str, n
     sel = (T_ref >= window[0]) & (T_ref <= window[1])
     T_eval = T_ref[sel]
     if T_eval.max() > T_sim[-1] + shift:
-        raise ValueError(f"the simulation ends at T = {T_sim[-1] + shift:.2f}, before "
-                         f"T = {T_eval.max():.2f}")
+        raise ValueError(
+            f"the simulation ends at T = {T_sim[-1] + shift:.2f}, before T = {T_eval.max():.2f}"
+        )
     Z_at = np.interp(T_eval, T_sim + shift, Z_sim)
     rel = np.abs(Z_at - Z_ref[sel]) / Z_ref[sel]
-    return SurgeFrontComparison(float(shift), T_eval, Z_at, Z_ref[sel], float(rel.mean()),
-                                float(rel.max()))
+    return SurgeFrontComparison(
+        float(shift), T_eval, Z_at, Z_ref[sel], float(rel.mean()), float(rel.max())
+    )

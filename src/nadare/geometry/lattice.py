@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def lattice_points(lo: np.ndarray, hi: np.ndarray, spacing: float,
-                   origin: np.ndarray | None = None) -> np.ndarray:
+def lattice_points(
+    lo: np.ndarray, hi: np.ndarray, spacing: float, origin: np.ndarray | None = None
+) -> np.ndarray:
     """Lattice points (m) with lo ≤ x < hi on every axis, (m, d) float64."""
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)

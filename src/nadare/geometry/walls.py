@@ -18,8 +18,9 @@ from nadare.state import Kind
 
 
 class WallSource(Protocol):
-    def wall_particles(self, spacing: float, layers: int, wall_layers: int
-                       ) -> tuple[np.ndarray, np.ndarray]:
+    def wall_particles(
+        self, spacing: float, layers: int, wall_layers: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(positions (m, d) in m, kinds (m,) int8) of this wall's particles."""
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -31,8 +32,9 @@ def wall_layer_count(spacing: float, re_density: float, re_laplacian: float) -> 
 
     max(⌈re_density/l0⌉ + 1, ⌈re_laplacian/l0⌉): 4 for the usual radii in 2D and 3D.
     """
-    return int(max(np.ceil(re_density / spacing - 1e-9) + 1,
-                   np.ceil(re_laplacian / spacing - 1e-9)))
+    return int(
+        max(np.ceil(re_density / spacing - 1e-9) + 1, np.ceil(re_laplacian / spacing - 1e-9))
+    )
 
 
 @dataclass
@@ -51,8 +53,9 @@ class BoxTank:
         lo[-1] = -0.5 * self.size[-1] - 1.0
         return lo, hi
 
-    def wall_particles(self, spacing: float, layers: int, wall_layers: int
-                       ) -> tuple[np.ndarray, np.ndarray]:
+    def wall_particles(
+        self, spacing: float, layers: int, wall_layers: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         thick = layers * spacing
         lo = -np.full(self.size.size, thick)
         hi = self.size + thick

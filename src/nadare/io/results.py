@@ -16,8 +16,9 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -27,8 +28,18 @@ from nadare.io.vtk import write_pvd, write_vtu
 from nadare.simulation.schedule import TimeInterval
 
 TIMESERIES_COLUMNS = [
-    "t", "step", "dt", "fluid", "max_speed", "kinetic_energy", "front", "max_pressure",
-    "cg_iterations", "cg_residual", "surface", "density_ratio",
+    "t",
+    "step",
+    "dt",
+    "fluid",
+    "max_speed",
+    "kinetic_energy",
+    "front",
+    "max_pressure",
+    "cg_iterations",
+    "cg_residual",
+    "surface",
+    "density_ratio",
 ]
 
 
@@ -97,26 +108,38 @@ class TimeseriesWriter:
 class SnapshotWriter:
     """VTU snapshots + particles.pvd; ``on_snapshot(sim, index)`` may draw a figure."""
 
-    def __init__(self, results: ResultsDirectory, interval: float,
-                 on_snapshot: Callable | None = None, resume_time: float | None = None
-                 ) -> None:
+    def __init__(
+        self,
+        results: ResultsDirectory,
+        interval: float,
+        on_snapshot: Callable | None = None,
+        resume_time: float | None = None,
+    ) -> None:
         self.results = results
         self.schedule = TimeInterval(interval)
         self.on_snapshot = on_snapshot
         self.entries: list[tuple[float, str]] = []
         if resume_time is not None:
-            self.entries = [e for e in read_pvd(results.file("particles.pvd"))
-                            if e[0] <= resume_time + 1e-12]
+            self.entries = [
+                e for e in read_pvd(results.file("particles.pvd")) if e[0] <= resume_time + 1e-12
+            ]
 
     def write(self, sim, row: dict[str, float]) -> None:
         p = sim.particles
         index = len(self.entries)
         name = f"snapshots/particles_{index:05d}.vtu"
         speed = np.sqrt((p.velocity**2).sum(axis=1))
-        write_vtu(self.results.file(name), p.position, {
-            "velocity": p.velocity, "speed": speed, "pressure": p.pressure,
-            "kind": p.kind, "id": p.id,
-        })
+        write_vtu(
+            self.results.file(name),
+            p.position,
+            {
+                "velocity": p.velocity,
+                "speed": speed,
+                "pressure": p.pressure,
+                "kind": p.kind,
+                "id": p.id,
+            },
+        )
         self.entries.append((sim.time, name))
         write_pvd(self.results.file("particles.pvd"), self.entries)
         if self.on_snapshot is not None:
@@ -134,8 +157,9 @@ def read_pvd(path: Path) -> list[tuple[float, str]]:
 
 
 class CheckpointWriter:
-    def __init__(self, results: ResultsDirectory, interval: float,
-                 meta: Callable[[Any], dict[str, Any]]) -> None:
+    def __init__(
+        self, results: ResultsDirectory, interval: float, meta: Callable[[Any], dict[str, Any]]
+    ) -> None:
         self.results = results
         self.schedule = TimeInterval(interval)
         self.meta = meta

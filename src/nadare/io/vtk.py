@@ -27,8 +27,10 @@ def _encode(array: np.ndarray) -> str:
 
 def _data_array(name: str, array: np.ndarray, components: int = 1) -> str:
     t = _VTK_TYPES[array.dtype]
-    return (f'<DataArray type="{t}" Name={quoteattr(name)} NumberOfComponents="{components}" '
-            f'format="binary">{_encode(array)}</DataArray>\n')
+    return (
+        f'<DataArray type="{t}" Name={quoteattr(name)} NumberOfComponents="{components}" '
+        f'format="binary">{_encode(array)}</DataArray>\n'
+    )
 
 
 def write_vtu(path: Path, position: np.ndarray, fields: dict[str, np.ndarray]) -> None:
@@ -51,7 +53,9 @@ def write_vtu(path: Path, position: np.ndarray, fields: dict[str, np.ndarray]) -
         else:
             parts.append(_data_array(name, values))
     parts += [
-        "</PointData>\n<Points>\n", _data_array("Points", pts, 3), "</Points>\n<Cells>\n",
+        "</PointData>\n<Points>\n",
+        _data_array("Points", pts, 3),
+        "</Points>\n<Cells>\n",
         _data_array("connectivity", np.arange(n, dtype=np.int64)),
         _data_array("offsets", np.arange(1, n + 1, dtype=np.int64)),
         _data_array("types", np.ones(n, dtype=np.uint8)),

@@ -97,12 +97,36 @@ def _bin(position, radius):
     return origin, dims, start, order
 
 
+@njit(cache=True)
+def _rows_near(position, radius, origin, dims, seed):
+    """1 for particles in a cell adjacent to a cell holding a seed particle."""
+    n, dim = position.shape
+    inv = 1.0 / radius
+    marked = np.zeros(dims[0] * dims[1] * dims[2], dtype=np.uint8)
+    for i in range(n):
+        if seed[i]:
+            cx, cy, cz = _cell_of(position, i, origin, inv, dims)
+            for z in range(max(cz - 1, 0), min(cz + 1, dims[2] - 1) + 1):
+                for y in range(max(cy - 1, 0), min(cy + 1, dims[1] - 1) + 1):
+                    for x in range(max(cx - 1, 0), min(cx + 1, dims[0] - 1) + 1):
+                        marked[x + dims[0] * (y + dims[1] * z)] = 1
+    rows = np.zeros(n, dtype=np.uint8)
+    for i in range(n):
+        cx, cy, cz = _cell_of(position, i, origin, inv, dims)
+        rows[i] = marked[cx + dims[0] * (cy + dims[1] * cz)]
+    return rows
+
+
 @njit(parallel=True, cache=True)
-def _scan(position, radius, origin, dims, start, order, offset, index, fill):
+def _scan(position, radius, origin, dims, start, order, rows, offset, index, fill):
     n, dim = position.shape
     inv = 1.0 / radius
     r2max = radius * radius
     for i in prange(n):
+        if not rows[i]:
+            if not fill:
+                offset[i + 1] = 0
+            continue
         cx, cy, cz = _cell_of(position, i, origin, inv, dims)
         count = 0
         write = offset[i]
@@ -126,16 +150,27 @@ def _scan(position, radius, origin, dims, start, order, offset, index, fill):
             offset[i + 1] = count
 
 
-def build_neighbor_list(position: np.ndarray, radius: float) -> NeighborList:
-    """Neighbours of every particle within ``radius`` (m), excluding itself."""
+def build_neighbor_list(
+    position: np.ndarray, radius: float, seed: np.ndarray | None = None
+) -> NeighborList:
+    """Neighbours within ``radius`` (m), excluding the particle itself.
+
+    With a ``seed`` mask (n,) uint8, only particles within ``radius`` of a seed particle
+    (the fluid) get a row; the others have none. Every neighbour of a seed particle
+    still appears in the seed's row. This makes the cost follow the flow, not the walls.
+    """
     n = position.shape[0]
     origin, dims, start, order = _bin(position, radius)
+    if seed is None:
+        rows = np.ones(n, dtype=np.uint8)
+    else:
+        rows = _rows_near(position, radius, origin, dims, seed)
     offset = np.zeros(n + 1, dtype=np.int64)
     dummy = np.empty(0, dtype=np.int32)
-    _scan(position, radius, origin, dims, start, order, offset, dummy, False)
+    _scan(position, radius, origin, dims, start, order, rows, offset, dummy, False)
     np.cumsum(offset, out=offset)
     index = np.empty(int(offset[-1]), dtype=np.int32)
-    _scan(position, radius, origin, dims, start, order, offset, index, True)
+    _scan(position, radius, origin, dims, start, order, rows, offset, index, True)
     return NeighborList(radius=radius, offset=offset, index=index)
 
 

@@ -10,8 +10,9 @@ Free-surface *fluid* particles are Dirichlet (p = 0) and appear only in A_ii. Wa
 particles that are not unknowns (on the free surface, or with no fluid near) and dummy
 particles are left out of the sums altogether (no Dirichlet sink): a wall standing above
 the fluid level must not pull the pressure of the fluid beside it towards zero, which
-otherwise drives a spurious upward flow along side walls. The matrix is kept matrix-free on the step's neighbour list: one float32
-coefficient per neighbour pair (exactly symmetric, since |r_ij| = |r_ji|).
+otherwise drives a spurious upward flow along side walls. The matrix is kept matrix-free
+on the step's neighbour list: one float32 coefficient per neighbour pair (exactly
+symmetric, since |r_ij| = |r_ji|).
 """
 
 from __future__ import annotations
@@ -27,8 +28,18 @@ from nadare.operators.mps import _distance
 
 @njit(parallel=True, cache=True)
 def classify_unknowns(
-    position, offset, index, number_density, count, is_fluid, in_pressure,
-    beta, n0, beta_count, count0, re_laplacian,
+    position,
+    offset,
+    index,
+    number_density,
+    count,
+    is_fluid,
+    in_pressure,
+    beta,
+    n0,
+    beta_count,
+    count0,
+    re_laplacian,
 ):
     """Which particles are unknowns of the pressure equation, (n,) uint8, and surface flags.
 

@@ -36,8 +36,15 @@ class JacobiCG:
 
     def solve(self, system: PoissonSystem, x: np.ndarray) -> SolveResult:
         it, rel = conjugate_gradient(
-            system.offset, system.index, system.coeff, system.diag, system.unknown,
-            system.rhs, x, self.tolerance, self.max_iterations,
+            system.offset,
+            system.index,
+            system.coeff,
+            system.diag,
+            system.unknown,
+            system.rhs,
+            x,
+            self.tolerance,
+            self.max_iterations,
         )
         return SolveResult(int(it), float(rel), bool(rel <= self.tolerance))
 
@@ -67,8 +74,13 @@ class AMGCG:
             count[0] += 1
 
         sol, _ = spla.cg(
-            matrix, b, x0=x[rows], rtol=self.tolerance, maxiter=self.max_iterations,
-            M=ml.aspreconditioner(), callback=tick,
+            matrix,
+            b,
+            x0=x[rows],
+            rtol=self.tolerance,
+            maxiter=self.max_iterations,
+            M=ml.aspreconditioner(),
+            callback=tick,
         )
         x[rows] = sol
         rel = float(np.linalg.norm(b - matrix @ sol) / bnorm)
@@ -83,5 +95,7 @@ def make_solver(name: str, tolerance: float, max_iterations: int) -> PressureSol
     try:
         cls = SOLVERS[name]
     except KeyError:
-        raise ValueError(f"unknown pressure solver {name!r}; choose from {sorted(SOLVERS)}")
+        raise ValueError(
+            f"unknown pressure solver {name!r}; choose from {sorted(SOLVERS)}"
+        ) from None
     return cls(tolerance=tolerance, max_iterations=max_iterations)

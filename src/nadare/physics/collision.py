@@ -63,6 +63,14 @@ class Collision:
         if self.distance_m <= 0.0:
             return 0
         return int(
-            _collide(position, velocity, neighbors.offset, neighbors.index, is_fluid,
-                     self.distance_m, self.restitution, dt)
+            _collide(
+                position,
+                velocity,
+                neighbors.offset,
+                neighbors.index,
+                is_fluid,
+                self.distance_m,
+                self.restitution,
+                dt,
+            )
         )

@@ -51,8 +51,10 @@ def build_geometry(s: Scenario) -> Geometry:
     tank = BoxTank(np.asarray(s.domain.size_m, dtype=float))
     layers = wall_layer_count(l0, ref.re_density, ref.re_laplacian)
     if s.numerics.wall_layers > layers:
-        raise ScenarioError(f"numerics.wall_layers = {s.numerics.wall_layers} exceeds the "
-                            f"{layers} wall+dummy layers the radii need")
+        raise ScenarioError(
+            f"numerics.wall_layers = {s.numerics.wall_layers} exceeds the "
+            f"{layers} wall+dummy layers the radii need"
+        )
     blocks = []
     for i, region in enumerate(s.release):
         lo, hi = np.asarray(region.min_m), np.asarray(region.max_m)
@@ -60,12 +62,14 @@ def build_geometry(s: Scenario) -> Geometry:
         if np.any(lo < -1e-12) or np.any(hi[:-1] > inner_hi[:-1] + 1e-12):
             raise ScenarioError(
                 f"release[{i}]: box {region.min_m}–{region.max_m} m is not inside the tank "
-                f"[0, {s.domain.size_m}] m (domain.size_m)")
+                f"[0, {s.domain.size_m}] m (domain.size_m)"
+            )
         pts = lattice_points(lo, hi, l0)
         if pts.shape[0] == 0:
             raise ScenarioError(
                 f"release[{i}]: the box {region.min_m}–{region.max_m} m holds no particle "
-                f"at numerics.spacing_m = {l0} m (the release is empty)")
+                f"at numerics.spacing_m = {l0} m (the release is empty)"
+            )
         blocks.append(pts)
     fluid = np.unique(np.concatenate(blocks), axis=0)
     wall, wall_kind = tank.wall_particles(l0, layers, s.numerics.wall_layers)
@@ -108,7 +112,8 @@ def build_particles(s: Scenario, geo: Geometry) -> Particles:
         raise ScenarioError(
             f"{n} particles exceed limits.max_particles = {s.limits.max_particles}; "
             f"a spacing of about {suggest_spacing(s, n):.4g} m would fit "
-            "(numerics.spacing_m)")
+            "(numerics.spacing_m)"
+        )
     position = np.concatenate([geo.fluid, geo.wall])
     kind = np.concatenate([np.full(geo.fluid.shape[0], Kind.FLUID, np.int8), geo.wall_kind])
     return Particles.from_arrays(position, kind)
@@ -136,10 +141,10 @@ def build_step(s: Scenario, ref: ReferenceValues) -> SemiImplicitStep:
     )
     rheology = RHEOLOGIES[mat.rheology](
         viscosity=mat.viscosity_m2_s,
-        wall_viscosity=(mat.wall_viscosity_m2_s
-                        if mat.wall_viscosity_m2_s is not None else mat.viscosity_m2_s),
+        wall_viscosity=(
+            mat.wall_viscosity_m2_s if mat.wall_viscosity_m2_s is not None else mat.viscosity_m2_s
+        ),
     )
-    solver = make_solver(num.pressure_solver, num.pressure_tolerance,
-                         num.pressure_max_iterations)
+    solver = make_solver(num.pressure_solver, num.pressure_tolerance, num.pressure_max_iterations)
     collision = Collision(num.collision_distance * num.spacing_m, num.collision_restitution)
     return SemiImplicitStep(ref, settings, rheology, solver, collision)

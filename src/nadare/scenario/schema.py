@@ -114,12 +114,14 @@ class Scenario(Strict):
     def _dimensions(self) -> Scenario:
         d = self.dimension
         if len(self.domain.size_m) != d:
-            raise ValueError(f"domain.size_m has {len(self.domain.size_m)} values; "
-                             f"dimension = {d} needs {d}")
+            raise ValueError(
+                f"domain.size_m has {len(self.domain.size_m)} values; dimension = {d} needs {d}"
+            )
         for i, r in enumerate(self.release):
             if len(r.min_m) != d:
-                raise ValueError(f"release[{i}].min_m has {len(r.min_m)} values; "
-                                 f"dimension = {d} needs {d}")
+                raise ValueError(
+                    f"release[{i}].min_m has {len(r.min_m)} values; dimension = {d} needs {d}"
+                )
         if d == 2 and self.output.flow_axis == "y":
             raise ValueError("output.flow_axis = 'y' needs dimension = 3")
         return self

@@ -22,8 +22,14 @@ def kinetic_energy(particles: Particles, particle_mass: float) -> float:
     return float(0.5 * particle_mass * (particles.velocity[fluid] ** 2).sum())
 
 
-def front_position(particles: Particles, neighbors, axis: int, radius: float,
-                   min_fluid_neighbors: int, spacing: float) -> float:
+def front_position(
+    particles: Particles,
+    neighbors,
+    axis: int,
+    radius: float,
+    min_fluid_neighbors: int,
+    spacing: float,
+) -> float:
     """Leading edge along ``axis`` (m): the furthest non-isolated fluid particle's centre
     plus l0/2 (each particle stands for a cell of width l0, so at t = 0 the front is the
     release's edge).
@@ -35,16 +41,18 @@ def front_position(particles: Particles, neighbors, axis: int, radius: float,
     if neighbors is None or neighbors.offset.shape[0] != particles.n + 1:
         keep = fluid.astype(bool)
     else:
-        count = fluid_neighbor_count(particles.position, neighbors.offset, neighbors.index,
-                                     fluid, radius)
+        count = fluid_neighbor_count(
+            particles.position, neighbors.offset, neighbors.index, fluid, radius
+        )
         keep = fluid.astype(bool) & (count >= min_fluid_neighbors)
     if not keep.any():
         return float("nan")
     return float(particles.position[keep, axis].max() + 0.5 * spacing)
 
 
-def interior_density_ratio(number_density: np.ndarray | None, surface: np.ndarray | None,
-                           kind: np.ndarray, n0: float) -> float:
+def interior_density_ratio(
+    number_density: np.ndarray | None, surface: np.ndarray | None, kind: np.ndarray, n0: float
+) -> float:
     """Mean n*/n0 of fluid particles not on the free surface (–)."""
     if number_density is None or surface is None:
         return float("nan")

@@ -100,8 +100,14 @@ class Totals:
 
 
 class Simulation:
-    def __init__(self, particles: Particles, stepper: SemiImplicitStep, settings: RunSettings,
-                 writers: list[Writer] | None = None, progress=None) -> None:
+    def __init__(
+        self,
+        particles: Particles,
+        stepper: SemiImplicitStep,
+        settings: RunSettings,
+        writers: list[Writer] | None = None,
+        progress=None,
+    ) -> None:
         self.particles = particles
         self.stepper = stepper
         self.settings = settings
@@ -122,15 +128,24 @@ class Simulation:
     def choose_dt(self) -> float:
         s = self.settings
         rheo = self.stepper.rheology
-        dt = stable_dt(diag.max_speed(self.particles), s.spacing, s.courant, s.max_dt,
-                       rheo.max_viscosity(), s.diffusion_number)
+        dt = stable_dt(
+            diag.max_speed(self.particles),
+            s.spacing,
+            s.courant,
+            s.max_dt,
+            rheo.max_viscosity(),
+            s.diffusion_number,
+        )
         dt = min(dt, s.end_time - self.time)
         for w in self.writers:
             dt = w.schedule.limit_dt(self.time, dt)
         if dt < s.min_dt and s.end_time - self.time > s.min_dt:
             raise SimulationFailed(
                 f"time step {dt:.3g} s fell below numerics.min_dt_s = {s.min_dt:.3g} s "
-                f"(max speed {diag.max_speed(self.particles):.3g} m/s)", self.step, self.time)
+                f"(max speed {diag.max_speed(self.particles):.3g} m/s)",
+                self.step,
+                self.time,
+            )
         return dt
 
     # -- checks ------------------------------------------------------------------------
@@ -144,7 +159,9 @@ class Simulation:
                 raise SimulationFailed(
                     f"{name} is not finite for {int(bad.sum())} particles "
                     f"(first: id {int(p.id[i])}, kind {Kind(int(p.kind[i])).name})",
-                    self.step, self.time)
+                    self.step,
+                    self.time,
+                )
         fluid = p.kind == Kind.FLUID
         lo, hi = s.bounds
         out = fluid & ((p.position < lo).any(axis=1) | (p.position > hi).any(axis=1))
@@ -154,20 +171,25 @@ class Simulation:
                 f"{int(out.sum())} fluid particles left the domain "
                 f"(first: id {int(p.id[i])} at {np.round(p.position[i], 4).tolist()} m, "
                 f"domain {np.round(lo, 4).tolist()}–{np.round(hi, 4).tolist()} m)",
-                self.step, self.time)
+                self.step,
+                self.time,
+            )
         courant = diag.max_speed(p) * dt / s.spacing
         if courant > s.fail_courant:
             raise SimulationFailed(
                 f"Courant number {courant:.3g} after the step exceeds "
                 f"numerics.fail_courant = {s.fail_courant} (the flow blew up)",
-                self.step, self.time)
+                self.step,
+                self.time,
+            )
 
     # -- diagnostics -------------------------------------------------------------------
     def row(self) -> dict[str, float]:
         p, s = self.particles, self.settings
         st = self.stepper
-        ratio = diag.interior_density_ratio(st.last_number_density, st.last_surface, p.kind,
-                                            st.ref.n0_density)
+        ratio = diag.interior_density_ratio(
+            st.last_number_density, st.last_surface, p.kind, st.ref.n0_density
+        )
         return {
             "t": self.time,
             "step": self.step,
@@ -175,8 +197,14 @@ class Simulation:
             "fluid": p.count(Kind.FLUID),
             "max_speed": diag.max_speed(p),
             "kinetic_energy": diag.kinetic_energy(p, s.particle_mass),
-            "front": diag.front_position(p, st.neighbors, s.flow_axis, st.ref.re_density,
-                                         s.front_min_fluid_neighbors, s.spacing),
+            "front": diag.front_position(
+                p,
+                st.neighbors,
+                s.flow_axis,
+                st.ref.re_density,
+                s.front_min_fluid_neighbors,
+                s.spacing,
+            ),
             "max_pressure": float(p.pressure[p.kind == Kind.FLUID].max(initial=0.0)),
             "cg_iterations": self.last_info.iterations,
             "cg_residual": self.last_info.residual,
@@ -213,8 +241,7 @@ class Simulation:
                 row = self.row()
                 self.totals.add(self.last_info, self.particles.n, row["density_ratio"])
                 if self.particles.count(Kind.FLUID) != self.fluid_count:
-                    raise SimulationFailed("the fluid particle count changed", self.step,
-                                           self.time)
+                    raise SimulationFailed("the fluid particle count changed", self.step, self.time)
                 self.fire_writers(row)
                 if self.progress is not None:
                     self.progress(self)

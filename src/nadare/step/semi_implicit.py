@@ -94,7 +94,8 @@ class SemiImplicitStep:
         every = self.settings.reorder_every
         if every > 0 and self.steps_done % every == 0:
             particles.reorder(locality_order(particles.position, self.radius))
-        self.neighbors = build_neighbor_list(particles.position, self.radius)
+        seed = (particles.kind == Kind.FLUID).astype(np.uint8)
+        self.neighbors = build_neighbor_list(particles.position, self.radius, seed)
         return self.neighbors
 
     # -- the step ------------------------------------------------------------------------
@@ -108,15 +109,18 @@ class SemiImplicitStep:
         info.collisions = self.collision.apply(r_star, u_star, nb, is_fluid, dt)
         n_star, count = number_density(r_star, nb.offset, nb.index, self.ref.re_density)
         clock.lap("operators")
-        system, surface, active = self.assemble(r_star, u_star, n_star, count, nb, is_fluid,
-                                                in_pressure, dt)
+        system, surface, active = self.assemble(
+            r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt
+        )
         clock.lap("ppe_assembly")
         result = self.solve_pressure(particles, system)
         clock.lap("ppe_solve")
         self.correct(particles, r_star, u_star, nb, is_fluid, active, dt)
         clock.lap("operators")
         info.iterations, info.residual, info.converged = (
-            result.iterations, result.residual, result.converged,
+            result.iterations,
+            result.residual,
+            result.converged,
         )
         info.unknowns = system.size
         info.surface = int(np.count_nonzero(surface & is_fluid))
@@ -131,9 +135,17 @@ class SemiImplicitStep:
         self.rheology.kinematic_viscosity(None, particles.pressure, nu)
         accel = np.empty_like(particles.velocity)
         viscous_acceleration(
-            particles.position, particles.velocity, nb.offset, nb.index, is_fluid, nu,
-            self.rheology.wall_viscosity, self.ref.re_laplacian, self.ref.n0_laplacian,
-            self.ref.lambda_laplacian, accel,
+            particles.position,
+            particles.velocity,
+            nb.offset,
+            nb.index,
+            is_fluid,
+            nu,
+            self.rheology.wall_viscosity,
+            self.ref.re_laplacian,
+            self.ref.n0_laplacian,
+            self.ref.lambda_laplacian,
+            accel,
         )
         fluid = is_fluid.astype(bool)
         accel[fluid] += self.settings.gravity
@@ -145,8 +157,17 @@ class SemiImplicitStep:
         """Free surface, unknowns, coefficients and source term of the PPE (steps 2–3)."""
         ref, s = self.ref, self.settings
         unknown, surface = classify_unknowns(
-            r_star, nb.offset, nb.index, n_star, count, is_fluid, in_pressure,
-            s.surface_beta, ref.n0_density, s.surface_count_beta, ref.count0,
+            r_star,
+            nb.offset,
+            nb.index,
+            n_star,
+            count,
+            is_fluid,
+            in_pressure,
+            s.surface_beta,
+            ref.n0_density,
+            s.surface_count_beta,
+            ref.count0,
             ref.re_laplacian,
         )
         active = is_fluid | unknown
@@ -154,14 +175,26 @@ class SemiImplicitStep:
             active = active | (surface & (in_pressure & ~is_fluid))
         coeff = np.empty(nb.index.shape[0], dtype=np.float32)
         diag = np.empty(r_star.shape[0])
-        assemble_poisson(r_star, nb.offset, nb.index, active, unknown, ref.re_laplacian,
-                         ref.lambda_laplacian, ref.n0_laplacian, coeff, diag)
+        assemble_poisson(
+            r_star,
+            nb.offset,
+            nb.index,
+            active,
+            unknown,
+            ref.re_laplacian,
+            ref.lambda_laplacian,
+            ref.n0_laplacian,
+            coeff,
+            diag,
+        )
         compression = (n_star - ref.n0_density) / ref.n0_density
         if s.source_mode == "mixed":
-            div = velocity_divergence(r_star, u_star, nb.offset, nb.index, ref.re_density,
-                                      ref.n0_density)
+            div = velocity_divergence(
+                r_star, u_star, nb.offset, nb.index, ref.re_density, ref.n0_density
+            )
             laplacian_p = (s.density / dt) * div - s.source_relaxation * (
-                s.density / dt**2) * compression
+                s.density / dt**2
+            ) * compression
         else:
             laplacian_p = -(s.density / dt**2) * compression
         rhs = np.where(unknown.astype(bool), -laplacian_p, 0.0)
@@ -177,8 +210,17 @@ class SemiImplicitStep:
     def correct(self, particles, r_star, u_star, nb, is_fluid, active, dt):
         """u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt(u − u*) (step 4); ``active`` as in the PPE."""
         grad = np.empty_like(r_star)
-        pressure_gradient(r_star, particles.pressure, nb.offset, nb.index, is_fluid,
-                          active, self.ref.re_density, self.ref.n0_density, grad)
+        pressure_gradient(
+            r_star,
+            particles.pressure,
+            nb.offset,
+            nb.index,
+            is_fluid,
+            active,
+            self.ref.re_density,
+            self.ref.n0_density,
+            grad,
+        )
         du = -(dt / self.settings.density) * grad
         particles.velocity = u_star + du
         particles.position = r_star + dt * du

@@ -14,8 +14,9 @@ class Newtonian:
     viscosity: float
     wall_viscosity: float
 
-    def kinematic_viscosity(self, shear_rate: np.ndarray | None, pressure: np.ndarray,
-                            out: np.ndarray) -> np.ndarray:
+    def kinematic_viscosity(
+        self, shear_rate: np.ndarray | None, pressure: np.ndarray, out: np.ndarray
+    ) -> np.ndarray:
         """Apparent kinematic viscosity per particle (m²/s), written into ``out``."""
         out[:] = self.viscosity
         return out

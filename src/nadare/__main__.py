@@ -1,0 +1,3 @@
+from nadare.cli import app
+
+app(prog_name="nadare")

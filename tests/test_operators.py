@@ -1,0 +1,107 @@
+"""MPS operators on a lattice: neighbour list against brute force, and the gradient,
+divergence and Laplacian models exact for linear / quadratic fields at interior particles."""
+
+import numpy as np
+import pytest
+
+from nadare.geometry.lattice import lattice_points
+from nadare.operators.kernel import reference_values
+from nadare.operators.mps import (
+    number_density,
+    pressure_gradient,
+    velocity_divergence,
+    viscous_acceleration,
+)
+from nadare.operators.neighbors import build_neighbor_list
+
+
+@pytest.fixture(params=[2, 3])
+def lattice(request):
+    dim = request.param
+    l0 = 0.1
+    n = 12 if dim == 2 else 9
+    pts = lattice_points(np.zeros(dim), np.full(dim, n * l0), l0)
+    rng = np.random.default_rng(0)
+    pts = pts[rng.permutation(pts.shape[0])]
+    re_lap = (4.0 if dim == 2 else 3.1) * l0
+    ref = reference_values(l0, dim, 2.1 * l0, re_lap)
+    nb = build_neighbor_list(pts, re_lap)
+    centre = np.full(dim, n * l0 / 2)
+    interior = np.all(np.abs(pts - centre) < n * l0 / 2 - re_lap - 1e-9, axis=1)
+    assert interior.sum() > 0
+    return dim, l0, pts, ref, nb, interior
+
+
+def test_neighbor_list_matches_brute_force(lattice):
+    dim, l0, pts, ref, nb, _ = lattice
+    d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
+    for i in range(0, pts.shape[0], 7):
+        expected = set(np.flatnonzero((d[i] < nb.radius) & (d[i] > 0)))
+        got = set(nb.index[nb.offset[i] : nb.offset[i + 1]].tolist())
+        assert got == expected
+
+
+def test_seeded_rows_only_near_seed(lattice):
+    dim, l0, pts, ref, nb, _ = lattice
+    seed = (pts[:, 0] < 2 * l0).astype(np.uint8)
+    part = build_neighbor_list(pts, nb.radius, seed)
+    d_to_seed = np.linalg.norm(pts[:, None, :] - pts[seed.astype(bool)][None], axis=2).min(1)
+    has_row = np.diff(part.offset) > 0
+    assert np.all(has_row[d_to_seed < nb.radius])
+    assert not np.all(has_row)
+    for i in np.flatnonzero(seed)[:5]:
+        full = set(nb.index[nb.offset[i] : nb.offset[i + 1]].tolist())
+        assert set(part.index[part.offset[i] : part.offset[i + 1]].tolist()) == full
+
+
+def test_number_density_interior_is_n0(lattice):
+    dim, l0, pts, ref, nb, interior = lattice
+    n, count = number_density(pts, nb.offset, nb.index, ref.re_density)
+    np.testing.assert_allclose(n[interior], ref.n0_density, rtol=1e-12)
+    assert np.all(count[interior] == ref.count0)
+
+
+def test_gradient_of_linear_field_is_exact(lattice):
+    dim, l0, pts, ref, nb, interior = lattice
+    a = np.arange(1, dim + 1) * 100.0
+    p = pts @ a + 1000.0
+    fluid = np.ones(pts.shape[0], np.uint8)
+    out = np.empty_like(pts)
+    pressure_gradient(
+        pts, p, nb.offset, nb.index, fluid, fluid, ref.re_density, ref.n0_density, out
+    )
+    np.testing.assert_allclose(out[interior], np.broadcast_to(a, out[interior].shape), rtol=1e-10)
+
+
+def test_divergence_of_linear_field_is_exact(lattice):
+    dim, l0, pts, ref, nb, interior = lattice
+    grad = np.diag(np.arange(1, dim + 1, dtype=float))
+    grad[0, -1] = 0.7
+    u = pts @ grad.T
+    div = velocity_divergence(pts, u, nb.offset, nb.index, ref.re_density, ref.n0_density)
+    np.testing.assert_allclose(div[interior], np.trace(grad), rtol=1e-10)
+
+
+def test_laplacian_of_quadratic_field_is_exact(lattice):
+    dim, l0, pts, ref, nb, interior = lattice
+    u = np.zeros_like(pts)
+    u[:, 0] = pts[:, 0] ** 2
+    fluid = np.ones(pts.shape[0], np.uint8)
+    nu = np.full(pts.shape[0], 0.5)
+    out = np.empty_like(pts)
+    viscous_acceleration(
+        pts,
+        u,
+        nb.offset,
+        nb.index,
+        fluid,
+        nu,
+        0.5,
+        ref.re_laplacian,
+        ref.n0_laplacian,
+        ref.lambda_laplacian,
+        out,
+    )
+    # ν ∇²(x²) = 0.5 · 2
+    np.testing.assert_allclose(out[interior, 0], 1.0, rtol=1e-10)
+    np.testing.assert_allclose(out[interior, 1:], 0.0, atol=1e-9)
