@@ -42,31 +42,22 @@ def test_results_directory_layout(tmp_path):
         assert c in columns
 
 
-def test_unstable_run_fails_and_keeps_its_output(tmp_path):
-    # a Courant limit far below the one the time step uses must be reported as broken
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nadare",
-            "run",
-            "dambreak-2d",
-            "--out",
-            str(tmp_path),
-            "-q",
-            "--set",
-            "numerics.fail_courant=0.05",
-            "--set",
-            "output.figures=false",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+@pytest.mark.parametrize(
+    "setting,message",
+    [
+        ("numerics.fail_courant=0.05", "Courant number"),
+        ("numerics.fail_speed_m_s=0.1", "max speed"),
+    ],
+)
+def test_unstable_run_fails_and_keeps_its_output(tmp_path, setting, message):
+    # limits far below what the dam break reaches stand in for a run that blows up
+    cmd = [sys.executable, "-m", "nadare", "run", "dambreak-2d", "--out", str(tmp_path), "-q"]
+    cmd += ["--set", setting, "--set", "output.figures=false"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 1
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["status"] == "failed"
-    assert "Courant number" in info["reason"] and "fail_courant" in info["reason"]
+    assert message in info["reason"] and setting.split("=")[0] in info["reason"]
     assert info["failure"]["step"] > 0
     rows = table(tmp_path)
     assert rows["step"].max() == info["failure"]["step"] - 1

@@ -6,14 +6,16 @@ a/30 and a/40, single-threaded and one after another, into ``--work``; or, with
 
 * surge front: Z = x_front/a against T = t sqrt(2g/a) (Table 2), time shifted so that the
   simulated front passes Z = 1.44 at T = 1.19; mean and max relative error of Z over
-  T in [0.8, 2.8] (``nadare.analysis.validation.compare_surge_front``);
-* residual height at the back wall: H = h/(2a) against tau = t sqrt(g/a) (Table 6), with the
-  same time shift. From each snapshot, h is the centre height of the highest fluid particle
-  with x < 1.5 l0, plus l0/2. The table gives the mean |H_sim - H_ref| over the Table 6
-  points the run reached.
+  T in [0.8, 2.8] (``nadare.analysis.validation.compare_surge_front``). A run that stopped
+  early is compared over the part of the window it reached, and all runs are also compared
+  over the window that every run reached;
+* residual height at the back wall: H = h/(2a) against tau = t sqrt(g/a) (Table 6). From
+  each snapshot, h is the centre height of the highest fluid particle with x < 1.5 l0, plus
+  l0/2. The table gives the mean |H_sim - H_ref| over the Table 6 points the run reached,
+  with the front's time shift applied (as plotted) and without it.
 
 Writes martin_moyce_front.png and martin_moyce_residual.png next to this file and prints a
-markdown table. A run that stops early (status "failed") is used up to where it stopped.
+markdown table.
 
     python docs/validation/martin_moyce.py [--work /tmp/nadare-mm | --from DIR]
 """
@@ -57,14 +59,14 @@ def run(out: Path, spacing: float, max_minutes: float) -> None:
         print(f"{out.name}: over {max_minutes} min, left out")
 
 
-def front_comparison(ts: np.ndarray, table2: dict[str, np.ndarray]):
-    """compare_surge_front over T in [0.8, 2.8], or over the part of it that a run which
+def front_comparison(ts: np.ndarray, table2: dict[str, np.ndarray], hi: float = 2.8):
+    """compare_surge_front over T in [0.8, hi], or over the part of it that a run which
     stopped early reached (the window shrinks one reference point at a time); None if the
     front never passes Z = 1.44."""
-    T_ref = table2["T"][(table2["T"] >= 0.8) & (table2["T"] <= 2.8)]
-    for hi in sorted(T_ref, reverse=True):
+    T_ref = table2["T"][(table2["T"] >= 0.8) & (table2["T"] <= hi)]
+    for top in sorted(T_ref, reverse=True):
         try:
-            return compare_surge_front(ts["t"], ts["front"], table2, a=A, g=G, window=(0.8, hi))
+            return compare_surge_front(ts["t"], ts["front"], table2, a=A, g=G, window=(0.8, top))
         except ValueError:
             continue
     return None
@@ -82,6 +84,12 @@ def residual_height(out: Path, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     return np.array(times), np.array(heights)
 
 
+def mean_abs_error(tau: np.ndarray, H: np.ndarray, table6: dict[str, np.ndarray]) -> str:
+    reached = table6["tau"] <= tau[-1]
+    dH = np.abs(np.interp(table6["tau"][reached], tau, H) - table6["H"][reached])
+    return f"{dH.mean():.3f}" if reached.any() else "–"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=Path("/tmp/nadare-mm"))
@@ -92,56 +100,52 @@ def main() -> None:
     table2 = read_reference_csv(REF / "martin_moyce_1952_n2_2_surge_front_table2.csv")
     table6 = read_reference_csv(REF / "martin_moyce_1952_n2_2_residual_height_table6.csv")
 
-    fig_z, ax_z = plt.subplots(figsize=(6, 4.5))
-    fig_h, ax_h = plt.subplots(figsize=(6, 4.5))
-    rows = []
+    runs = {}  # n -> (run.json, time series, own comparison)
     for n in DIVISIONS:
-        out, spacing = work / f"a{n}", A / n
+        out = work / f"a{n}"
         if args.reuse is None:
-            run(out, spacing, args.max_minutes)
+            run(out, A / n, args.max_minutes)
         if not (out / "run.json").exists():
             continue
-        info = json.loads((out / "run.json").read_text())
         ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
         cmp = front_comparison(ts, table2)
         if cmp is None:
             print(f"a/{n}: the front never passes Z = 1.44; left out")
             continue
-        shift_t = cmp.shift / np.sqrt(2 * G / A)  # the same shift, in seconds
-        t_w, h_w = residual_height(out, spacing)
-        tau, H = (t_w + shift_t) * np.sqrt(G / A), h_w / (2 * A)
-        reached = table6["tau"] <= tau[-1]
-        dH = np.abs(np.interp(table6["tau"][reached], tau, H) - table6["H"][reached])
+        runs[n] = (json.loads((out / "run.json").read_text()), ts, cmp)
+    common = min(cmp.T.max() for _, _, cmp in runs.values())
+
+    fig_z, ax_z = plt.subplots(figsize=(6, 4.5))
+    fig_h, ax_h = plt.subplots(figsize=(6, 4.5))
+    rows = []
+    for n, (info, ts, cmp) in runs.items():
+        spacing = A / n
         label = f"a/{n} (l0 = {1e3 * spacing:.2f} mm)"
         T = ts["t"] * np.sqrt(2 * G / A) + cmp.shift
         ax_z.plot(T, np.maximum.accumulate(ts["front"] / A), label=label)
-        ax_h.plot(tau, H, label=label)
-        status = info["status"] + (
-            "" if info["status"] == "completed" else f" at t = {info['time_s']:.3f} s"
-        )
+        t_w, h_w = residual_height(work / f"a{n}", spacing)
+        tau, H = t_w * np.sqrt(G / A), h_w / (2 * A)
+        tau_shift = cmp.shift / np.sqrt(2)  # the front's shift, from T to tau units
+        ax_h.plot(tau + tau_shift, H, label=label)
+        both = front_comparison(ts, table2, hi=common)
+        stop = "" if info["status"] == "completed" else f" at t = {info['time_s']:.3f} s"
         rows.append(
-            f"| a/{n} | {1e3 * spacing:.3f} | {info['particles']['fluid']} | {status} "
-            f"| {info['steps']} | {info['wall_time_s']:.0f} | {cmp.shift:+.3f} "
-            f"| {100 * cmp.mean_relative_error:.1f} % "
-            f"| {100 * cmp.max_relative_error:.1f} % ({cmp.T.size} pts) "
-            f"| {dH.mean():.3f} ({reached.sum()} pts) |"
+            f"| a/{n} | {1e3 * spacing:.3f} | {info['particles']['fluid']} "
+            f"| {info['status']}{stop} | {info['steps']} | {info['wall_time_s']:.0f} "
+            f"| {cmp.shift:+.3f} | {cmp.T.max():.2f} ({cmp.T.size}) "
+            f"| {100 * cmp.mean_relative_error:.1f} % | {100 * cmp.max_relative_error:.1f} % "
+            f"| {100 * both.mean_relative_error:.1f} % "
+            f"| {mean_abs_error(tau + tau_shift, H, table6)} "
+            f"| {mean_abs_error(tau, H, table6)} |"
         )
 
     ax_z.plot(table2["T"], table2["Z"], "ko", mfc="none", label="Martin & Moyce (1952), Table 2")
     ax_z.axvspan(0.8, 2.8, color="0.9", zorder=0, label="compared, T in [0.8, 2.8]")
-    ax_z.set(
-        xlabel=r"$T = t\sqrt{2g/a}$ (shifted: Z = 1.44 at T = 1.19)",
-        ylabel=r"$Z = x_{front}/a$",
-        xlim=(0, 4),
-        ylim=(1, 5),
-    )
+    ax_z.set(xlabel=r"$T = t\sqrt{2g/a}$ + shift (Z = 1.44 at T = 1.19)", xlim=(0, 4))
+    ax_z.set(ylabel=r"$Z = x_{front}/a$", ylim=(1, 5))
     ax_h.plot(table6["tau"], table6["H"], "ko", mfc="none", label="Martin & Moyce (1952), Table 6")
-    ax_h.set(
-        xlabel=r"$\tau = t\sqrt{g/a}$ (same shift)",
-        ylabel=r"$H = h/(2a)$ at the back wall",
-        xlim=(0, 8),
-        ylim=(0, 1.05),
-    )
+    ax_h.set(xlabel=r"$\tau = t\sqrt{g/a}$ + the front's shift", xlim=(0, 8))
+    ax_h.set(ylabel=r"$H = h/(2a)$ at the back wall", ylim=(0, 1.05))
     for fig, ax, name in ((fig_z, ax_z, "front"), (fig_h, ax_h, "residual")):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -150,10 +154,11 @@ def main() -> None:
         fig.savefig(HERE / f"martin_moyce_{name}.png", dpi=120)
 
     print(
-        "| l0 | l0 (mm) | fluid particles | status | steps | wall time (s) | shift ΔT "
-        "| mean rel. error Z | max rel. error Z | mean abs. error H |"
+        "| l0 | l0 (mm) | fluid | status | steps | wall (s) | shift ΔT | Z compared to T (pts) "
+        f"| mean rel. err. Z | max rel. err. Z | mean rel. err. Z, T ≤ {common:.2f} "
+        "| mean abs. err. H | same, no shift |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---" * 13 + "|")
     print("\n".join(rows))
 
 

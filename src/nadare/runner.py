@@ -120,6 +120,7 @@ def _run_settings(s: Scenario, geo) -> RunSettings:
         max_dt=s.numerics.max_dt_s,
         min_dt=s.numerics.min_dt_s,
         fail_courant=s.numerics.fail_courant,
+        fail_speed=s.numerics.fail_speed_m_s,
         diffusion_number=s.numerics.diffusion_number,
         particle_mass=s.material.density_kg_m3 * l0**s.dimension,
         flow_axis=axis,

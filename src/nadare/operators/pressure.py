@@ -102,7 +102,9 @@ def assemble_poisson(position, offset, index, active, unknown, re, lam, n0, coef
 
 @njit(parallel=True, cache=True)
 def _matvec(offset, index, coeff, diag, unknown, x, out):
+    """out = A x; returns x·out (one parallel pass)."""
     n = x.shape[0]
+    dot = 0.0
     for i in prange(n):
         if not unknown[i]:
             out[i] = 0.0
@@ -111,79 +113,76 @@ def _matvec(offset, index, coeff, diag, unknown, x, out):
         for a in range(offset[i], offset[i + 1]):
             s -= coeff[a] * x[index[a]]
         out[i] = s
+        dot += x[i] * s
+    return dot
 
 
 @njit(parallel=True, cache=True)
-def _dot(a, b):
-    s = 0.0
-    for i in prange(a.shape[0]):
-        s += a[i] * b[i]
-    return s
-
-
-@njit(cache=True)
-def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter):
-    """Jacobi-preconditioned CG on the matrix-free system; ``x`` is the warm start and result.
-
-    Stops when ‖r‖ ≤ tol ‖b‖. Returns (iterations, relative residual).
-    """
-    n = b.shape[0]
-    inv = np.zeros(n)
-    for i in range(n):
-        if unknown[i] and diag[i] > 0.0:
-            inv[i] = 1.0 / diag[i]
-        else:
-            x[i] = 0.0
-    r = np.empty(n)
-    q = np.empty(n)
-    _matvec(offset, index, coeff, diag, unknown, x, q)
-    for i in range(n):
-        r[i] = b[i] - q[i] if unknown[i] else 0.0
-    bnorm = np.sqrt(_dot(b, b))
-    if bnorm == 0.0:
-        for i in range(n):
-            x[i] = 0.0
-        return 0, 0.0
-    z = r * inv
-    p = z.copy()
-    rz = _dot(r, z)
-    rel = np.sqrt(_dot(r, r)) / bnorm
-    it = 0
-    while rel > tol and it < max_iter:
-        _matvec(offset, index, coeff, diag, unknown, p, q)
-        alpha = rz / _dot(p, q)
-        _axpy2(x, r, p, q, alpha)
-        it += 1
-        rel = np.sqrt(_dot(r, r)) / bnorm
-        if rel <= tol:
-            break
-        rz_new = _precondition(r, inv, z)
-        beta = rz_new / rz
-        rz = rz_new
-        _update_direction(p, z, beta)
-    return it, rel
-
-
-@njit(parallel=True, cache=True)
-def _axpy2(x, r, p, q, alpha):
+def _step_residual(x, r, p, q, inv, z, alpha):
+    """x += αp, r −= αq, z = M⁻¹r; returns (r·r, r·z) (one parallel pass)."""
+    rr = 0.0
+    rz = 0.0
     for i in prange(x.shape[0]):
         x[i] += alpha * p[i]
         r[i] -= alpha * q[i]
-
-
-@njit(parallel=True, cache=True)
-def _precondition(r, inv, z):
-    s = 0.0
-    for i in prange(r.shape[0]):
         z[i] = r[i] * inv[i]
-        s += r[i] * z[i]
-    return s
+        rr += r[i] * r[i]
+        rz += r[i] * z[i]
+    return rr, rz
 
 
 @njit(parallel=True, cache=True)
 def _update_direction(p, z, beta):
     for i in prange(p.shape[0]):
         p[i] = z[i] + beta * p[i]
+
+
+@njit(cache=True)
+def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter):
+    """Jacobi-preconditioned CG on the matrix-free system; ``x`` is the warm start and result.
+
+    Stops when ‖r‖ ≤ tol ‖b‖. Three parallel passes per iteration (fused reductions).
+    Returns (iterations, relative residual).
+    """
+    n = b.shape[0]
+    inv = np.zeros(n)
+    bb = 0.0
+    for i in range(n):
+        if unknown[i] and diag[i] > 0.0:
+            inv[i] = 1.0 / diag[i]
+            bb += b[i] * b[i]
+        else:
+            x[i] = 0.0
+    if bb == 0.0:
+        for i in range(n):
+            x[i] = 0.0
+        return 0, 0.0
+    bnorm = np.sqrt(bb)
+    r = np.empty(n)
+    q = np.empty(n)
+    z = np.empty(n)
+    _matvec(offset, index, coeff, diag, unknown, x, q)
+    rr = 0.0
+    rz = 0.0
+    for i in range(n):
+        r[i] = b[i] - q[i] if unknown[i] else 0.0
+        z[i] = r[i] * inv[i]
+        rr += r[i] * r[i]
+        rz += r[i] * z[i]
+    p = z.copy()
+    rel = np.sqrt(rr) / bnorm
+    it = 0
+    while rel > tol and it < max_iter:
+        pq = _matvec(offset, index, coeff, diag, unknown, p, q)
+        alpha = rz / pq
+        rr, rz_new = _step_residual(x, r, p, q, inv, z, alpha)
+        it += 1
+        rel = np.sqrt(rr) / bnorm
+        if rel <= tol:
+            break
+        _update_direction(p, z, rz_new / rz)
+        rz = rz_new
+    return it, rel
 
 
 @dataclass

@@ -29,6 +29,9 @@ def resolve(scenario: Scenario) -> Scenario:
         s.numerics.re_laplacian = s.re_laplacian
     if s.material.wall_viscosity_m2_s is None:
         s.material.wall_viscosity_m2_s = s.material.viscosity_m2_s
+    if s.numerics.fail_speed_m_s is None:
+        drop = max(s.domain.size_m[-1], s.numerics.spacing_m)
+        s.numerics.fail_speed_m_s = float(10.0 * np.sqrt(2 * abs(s.numerics.gravity_m_s2) * drop))
     if s.output.checkpoint_interval_s is None:
         s.output.checkpoint_interval_s = s.numerics.end_time_s / 4.0
     return s

@@ -81,6 +81,9 @@ class Numerics(Strict):
     collision_restitution: Annotated[float, Field(ge=0, le=1)] = 0.2
     reorder_every: Annotated[int, Field(ge=0)] = 50
     fail_courant: Positive = 1.0
+    fail_speed_m_s: Positive | None = Field(
+        default=None, description="speed that counts as a blow-up; default 10 √(2 g Δz_domain)"
+    )
     diffusion_number: Positive = 0.1
 
 

@@ -52,6 +52,7 @@ class RunSettings:
     max_dt: float
     min_dt: float
     fail_courant: float
+    fail_speed: float
     diffusion_number: float
     particle_mass: float
     flow_axis: int
@@ -174,7 +175,12 @@ class Simulation:
                 self.step,
                 self.time,
             )
-        courant = diag.max_speed(p) * dt / s.spacing
+        speed = diag.max_speed(p)
+        if speed > s.fail_speed:
+            raise SimulationFailed(
+                f"max speed {speed:.3g} m/s exceeds numerics.fail_speed_m_s = "
+                f"{s.fail_speed:.3g} m/s (the flow blew up)", self.step, self.time)
+        courant = speed * dt / s.spacing
         if courant > s.fail_courant:
             raise SimulationFailed(
                 f"Courant number {courant:.3g} after the step exceeds "
