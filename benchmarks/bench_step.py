@@ -30,7 +30,9 @@ CASES = {
 QUICK = {"2d-7k": ("dambreak-2d", 0.0028575, 5, 50), "3d-100k": ("dambreak-3d", 0.02, 2, 5)}
 
 
-def measure(scenario: str, spacing: float, warmup: int, steps: int, threads: int) -> dict:
+def measure(
+    scenario: str, spacing: float, warmup: int, steps: int, threads: int, solver: str
+) -> dict:
     """Run inside a child process: build the case, step it, report timings and memory."""
     import numba
     import numpy as np
@@ -46,7 +48,12 @@ def measure(scenario: str, spacing: float, warmup: int, steps: int, threads: int
     tiny_particles = build_particles(tiny, build_geometry(tiny))
     build_step(tiny, build_geometry(tiny).reference).advance(tiny_particles, 1e-4)
     del tiny_particles  # all kernels are now loaded; what follows is the case's own memory
-    s = resolve(load_scenario(scenario, [f"numerics.spacing_m={spacing}"]))
+    s = resolve(
+        load_scenario(
+            scenario,
+            [f"numerics.spacing_m={spacing}", f'numerics.pressure_solver="{solver}"'],
+        )
+    )
     geo = build_geometry(s)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     particles = build_particles(s, geo)
@@ -70,6 +77,7 @@ def measure(scenario: str, spacing: float, warmup: int, steps: int, threads: int
         "scenario": scenario,
         "spacing_m": spacing,
         "threads": threads,
+        "solver": solver,
         "particles": n,
         "fluid": particles.count(Kind.FLUID),
         "steps": steps,
@@ -89,37 +97,63 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--case", action="append", choices=sorted(CASES))
     ap.add_argument("--threads", type=int, action="append")
-    ap.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
+    ap.add_argument("--solver", action="append", choices=["cg", "amg"])
+    ap.add_argument("--child", nargs=6, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        scen, spacing, warm, steps, threads = args.child
-        print(json.dumps(measure(scen, float(spacing), int(warm), int(steps), int(threads))))
+        scen, spacing, warm, steps, threads, solver = args.child
+        row = measure(scen, float(spacing), int(warm), int(steps), int(threads), solver)
+        print(json.dumps(row))
         return
     cases = QUICK if args.quick else CASES
     rows = []
     for name in args.case or sorted(cases):
         scen, spacing, warm, steps = cases[name]
-        for threads in args.threads or [1, 2]:
+        for threads, solver in [
+            (t, v) for v in args.solver or ["cg"] for t in args.threads or [1, 2]
+        ]:
             out = subprocess.run(
-                [sys.executable, __file__, "--child", scen, str(spacing), str(warm), str(steps),
-                 str(threads)], capture_output=True, text=True, check=True)
+                [
+                    sys.executable,
+                    __file__,
+                    "--child",
+                    scen,
+                    str(spacing),
+                    str(warm),
+                    str(steps),
+                    str(threads),
+                    solver,
+                ],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
             row = json.loads(out.stdout.strip().splitlines()[-1])
             row["case"] = name
             rows.append(row)
             split = " ".join(f"{k}={v:.2f}" for k, v in row["split_us_per_particle_step"].items())
-            print(f"{name:8s} threads={threads} n={row['particles']:7d} "
-                  f"{row['seconds_per_step'] * 1e3:8.1f} ms/step "
-                  f"{row['particle_steps_per_s']:10.0f} p-steps/s "
-                  f"{row['us_per_particle_step']:6.2f} µs/p-step [{split}] "
-                  f"CG {row['mean_cg_iterations']:.0f} it, "
-                  f"{row['state_peak_bytes_per_particle']:.0f} B/particle, "
-                  f"peak {row['peak_rss_mib']:.0f} MiB", flush=True)
-    machine = {"platform": platform.platform(), "python": platform.python_version(),
-               "cpus": os.cpu_count(), "processor": platform.processor()}
+            print(
+                f"{name:8s} {solver:3s} threads={threads} n={row['particles']:7d} "
+                f"{row['seconds_per_step'] * 1e3:8.1f} ms/step "
+                f"{row['particle_steps_per_s']:10.0f} p-steps/s "
+                f"{row['us_per_particle_step']:6.2f} µs/p-step [{split}] "
+                f"CG {row['mean_cg_iterations']:.0f} it, "
+                f"{row['state_peak_bytes_per_particle']:.0f} B/particle, "
+                f"peak {row['peak_rss_mib']:.0f} MiB",
+                flush=True,
+            )
+    machine = {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        "processor": platform.processor(),
+    }
     outdir = Path(__file__).parent / "out"
     outdir.mkdir(exist_ok=True)
-    (outdir / "bench_step.json").write_text(json.dumps({"machine": machine, "rows": rows},
-                                                       indent=2))
+    tag = "_".join(args.solver or ["cg"])
+    (outdir / f"bench_step_{tag}.json").write_text(
+        json.dumps({"machine": machine, "rows": rows}, indent=2)
+    )
 
 
 if __name__ == "__main__":

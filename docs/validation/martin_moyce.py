@@ -42,7 +42,7 @@ from nadare.analysis.validation import (  # noqa: E402
 from nadare.io.vtk import read_vtu  # noqa: E402
 
 A, G = MARTIN_MOYCE_A, 9.81
-DIVISIONS = (20, 30, 40)
+DIVISIONS = {20: "-", 30: "--", 40: ":"}  # n in l0 = a/n -> line style
 SETTINGS = ("numerics.end_time_s=0.6", "output.snapshot_interval_s=0.01", "output.figures=false")
 HERE = Path(__file__).resolve().parent
 REF = HERE.parents[1].parent / "shared" / "validation"
@@ -87,7 +87,7 @@ def residual_height(out: Path, spacing: float) -> tuple[np.ndarray, np.ndarray]:
 def mean_abs_error(tau: np.ndarray, H: np.ndarray, table6: dict[str, np.ndarray]) -> str:
     reached = table6["tau"] <= tau[-1]
     dH = np.abs(np.interp(table6["tau"][reached], tau, H) - table6["H"][reached])
-    return f"{dH.mean():.3f}" if reached.any() else "–"
+    return f"{dH.mean():.3f} ({reached.sum()} pts)" if reached.any() else "–"
 
 
 def main() -> None:
@@ -122,11 +122,11 @@ def main() -> None:
         spacing = A / n
         label = f"a/{n} (l0 = {1e3 * spacing:.2f} mm)"
         T = ts["t"] * np.sqrt(2 * G / A) + cmp.shift
-        ax_z.plot(T, np.maximum.accumulate(ts["front"] / A), label=label)
+        ax_z.plot(T, np.maximum.accumulate(ts["front"] / A), DIVISIONS[n], label=label)
         t_w, h_w = residual_height(work / f"a{n}", spacing)
         tau, H = t_w * np.sqrt(G / A), h_w / (2 * A)
         tau_shift = cmp.shift / np.sqrt(2)  # the front's shift, from T to tau units
-        ax_h.plot(tau + tau_shift, H, label=label)
+        ax_h.plot(tau + tau_shift, H, DIVISIONS[n], label=label)
         both = front_comparison(ts, table2, hi=common)
         stop = "" if info["status"] == "completed" else f" at t = {info['time_s']:.3f} s"
         rows.append(
@@ -154,9 +154,10 @@ def main() -> None:
         fig.savefig(HERE / f"martin_moyce_{name}.png", dpi=120)
 
     print(
-        "| l0 | l0 (mm) | fluid | status | steps | wall (s) | shift ΔT | Z compared to T (pts) "
-        f"| mean rel. err. Z | max rel. err. Z | mean rel. err. Z, T ≤ {common:.2f} "
-        "| mean abs. err. H | same, no shift |"
+        "| l0 | l0 (mm) | fluid particles | status | steps | wall (s) | shift ΔT "
+        "| Z compared up to T (points) | mean rel. error Z | max rel. error Z "
+        f"| mean rel. error Z, T ≤ {common:.2f} | mean \\|ΔH\\| (shifted) "
+        "| mean \\|ΔH\\| (no shift) |"
     )
     print("|---" * 13 + "|")
     print("\n".join(rows))
