@@ -9,6 +9,7 @@ from nadare.operators.kernel import reference_values
 from nadare.operators.mps import (
     number_density,
     pressure_gradient,
+    shear_rate,
     velocity_divergence,
     viscous_acceleration,
 )
@@ -105,3 +106,32 @@ def test_laplacian_of_quadratic_field_is_exact(lattice):
     # ν ∇²(x²) = 0.5 · 2
     np.testing.assert_allclose(out[interior, 0], 1.0, rtol=1e-10)
     np.testing.assert_allclose(out[interior, 1:], 0.0, atol=1e-9)
+
+
+def _shear(lattice, grad):
+    dim, l0, pts, ref, nb, interior = lattice
+    u = pts @ grad.T
+    fluid = np.ones(pts.shape[0], np.uint8)
+    return shear_rate(pts, u, nb.offset, nb.index, fluid, ref.re_density, ref.n0_density,
+                      dim == 3)[interior]
+
+
+def test_shear_rate_of_simple_shear_is_exact(lattice):
+    dim = lattice[0]
+    grad = np.zeros((dim, dim))
+    grad[0, -1] = 3.0  # u_x = 3 z: γ̇ = 3
+    np.testing.assert_allclose(_shear(lattice, grad), 3.0, rtol=1e-10)
+
+
+def test_shear_rate_of_extension_is_exact(lattice):
+    dim = lattice[0]
+    grad = np.zeros((dim, dim))
+    grad[0, 0], grad[-1, -1] = 2.0, -2.0  # planar extension ε = 2: ė = diag(4, −4), γ̇ = 4
+    np.testing.assert_allclose(_shear(lattice, grad), 4.0, rtol=1e-10)
+
+
+def test_shear_rate_ignores_rigid_rotation(lattice):
+    dim = lattice[0]
+    grad = np.zeros((dim, dim))
+    grad[0, -1], grad[-1, 0] = 1.5, -1.5
+    np.testing.assert_allclose(_shear(lattice, grad), 0.0, atol=1e-9)

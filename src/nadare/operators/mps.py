@@ -147,3 +147,42 @@ def pressure_gradient(position, pressure, offset, index, is_fluid, in_pressure, 
                 out[i, k] += f * (position[j, k] - position[i, k])
         for k in range(dim):
             out[i, k] *= dim / n0
+
+
+@njit(parallel=True, cache=True)
+def shear_rate(position, velocity, offset, index, is_fluid, re, n0, deviatoric):
+    """Shear rate γ̇ = √(½ ė_ab ė_ab) of fluid particles (SPEC eq 4), 1/s.
+
+    ė = ∇u + ∇uᵀ with the velocity gradient from the MPS gradient model (eq 11),
+    (∇u)_ab = d/n0 Σ_j (u_j,a − u_i,a)(r_j − r_i)_b w(r_ij)/|r_ij|², exact for linear
+    fields at interior particles; wall particles enter with their (zero) velocity.
+    ``deviatoric``: remove the trace, ė − (2/d) tr(∇u) I (used in 3D).
+    """
+    n, dim = position.shape
+    out = np.zeros(n)
+    for i in prange(n):
+        if not is_fluid[i]:
+            continue
+        g = np.zeros((3, 3))
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            r = _distance(position, i, j)
+            if r >= re:
+                continue
+            f = weight(r, re) / (r * r)
+            for p in range(dim):
+                du = velocity[j, p] - velocity[i, p]
+                for q in range(dim):
+                    g[p, q] += du * (position[j, q] - position[i, q]) * f
+        trace = 0.0
+        for p in range(dim):
+            trace += g[p, p] * dim / n0
+        s = 0.0
+        for p in range(dim):
+            for q in range(dim):
+                e = (g[p, q] + g[q, p]) * dim / n0
+                if deviatoric and p == q:
+                    e -= 2.0 * trace / dim
+                s += e * e
+        out[i] = np.sqrt(0.5 * s)
+    return out

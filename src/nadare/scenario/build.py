@@ -106,7 +106,7 @@ def estimate(s: Scenario) -> dict:
 
 #: Measured cost (µs per particle-step, 2 threads, see benchmarks/RESULTS.md) used by
 #: ``nadare validate`` for its run-time estimate.
-COST_US_PER_PARTICLE_STEP = {2: 3.0, 3: 8.0}
+COST_US_PER_PARTICLE_STEP = {2: 4.0, 3: 5.5}
 
 
 def build_particles(s: Scenario, geo: Geometry) -> Particles:

@@ -77,7 +77,7 @@ class Numerics(Strict):
     pressure_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
     pressure_max_iterations: Annotated[int, Field(ge=1)] = 5000
     clip_negative_pressure: bool = True
-    collision_distance: Annotated[float, Field(ge=0, lt=1)] = 0.5
+    collision_distance: Annotated[float, Field(ge=0, lt=1)] = 0.8
     collision_restitution: Annotated[float, Field(ge=0, le=1)] = 0.2
     reorder_every: Annotated[int, Field(ge=0)] = 50
     fail_courant: Positive = 1.0
