@@ -22,8 +22,8 @@ def test_pressure_is_hydrostatic_after_settling(hydrostatic):
     x, z, p = pts[fluid, 0], pts[fluid, 1], f["pressure"][fluid]
     H, l0, rho, g = 0.2, 0.005, 1000.0, 9.81
     # Away from walls and free surface: more than 3 l0 from the walls, 6 l0 below the top.
-    # The Dirichlet p = 0 sits on the surface particles' centres, about l0/4 below the
-    # true surface; that fixed ~13 Pa offset exceeds 5 % only in the top five layers.
+    # The Dirichlet p = 0 sits on the surface particles' centres and the top layers carry
+    # offsets of 5–26 Pa (docs/validation.md), more than 5 % of ρ g (H − z) within 5 l0.
     inner = (x > 3 * l0) & (x < 0.1 - 3 * l0) & (z > 3 * l0) & (z < H - 6 * l0)
     assert inner.sum() > 300
     expected = rho * g * (H - z[inner])

@@ -57,7 +57,7 @@ def test_seeded_rows_only_near_seed(lattice):
 
 def test_number_density_interior_is_n0(lattice):
     dim, l0, pts, ref, nb, interior = lattice
-    n, count = number_density(pts, nb.offset, nb.index, ref.re_density)
+    n, count = number_density(pts, nb.offset, nb.index, nb.period, ref.re_density)
     np.testing.assert_allclose(n[interior], ref.n0_density, rtol=1e-12)
     assert np.all(count[interior] == ref.count0)
 
@@ -69,7 +69,7 @@ def test_gradient_of_linear_field_is_exact(lattice):
     fluid = np.ones(pts.shape[0], np.uint8)
     out = np.empty_like(pts)
     pressure_gradient(
-        pts, p, nb.offset, nb.index, fluid, fluid, ref.re_density, ref.n0_density, out
+        pts, p, nb.offset, nb.index, nb.period, fluid, fluid, ref.re_density, ref.n0_density, out
     )
     np.testing.assert_allclose(out[interior], np.broadcast_to(a, out[interior].shape), rtol=1e-10)
 
@@ -79,7 +79,9 @@ def test_divergence_of_linear_field_is_exact(lattice):
     grad = np.diag(np.arange(1, dim + 1, dtype=float))
     grad[0, -1] = 0.7
     u = pts @ grad.T
-    div = velocity_divergence(pts, u, nb.offset, nb.index, ref.re_density, ref.n0_density)
+    div = velocity_divergence(
+        pts, u, nb.offset, nb.index, nb.period, ref.re_density, ref.n0_density
+    )
     np.testing.assert_allclose(div[interior], np.trace(grad), rtol=1e-10)
 
 
@@ -95,9 +97,13 @@ def test_laplacian_of_quadratic_field_is_exact(lattice):
         u,
         nb.offset,
         nb.index,
+        nb.period,
         fluid,
         nu,
         0.5,
+        np.zeros(pts.shape[0]),
+        np.full(pts.shape[0], np.inf),
+        6.0,
         ref.re_laplacian,
         ref.n0_laplacian,
         ref.lambda_laplacian,
@@ -112,8 +118,9 @@ def _shear(lattice, grad):
     dim, l0, pts, ref, nb, interior = lattice
     u = pts @ grad.T
     fluid = np.ones(pts.shape[0], np.uint8)
-    return shear_rate(pts, u, nb.offset, nb.index, fluid, ref.re_density, ref.n0_density,
-                      dim == 3)[interior]
+    return shear_rate(
+        pts, u, nb.offset, nb.index, nb.period, fluid, ref.re_density, ref.n0_density, dim == 3
+    )[interior]
 
 
 def test_shear_rate_of_simple_shear_is_exact(lattice):

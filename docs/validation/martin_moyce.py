@@ -7,8 +7,8 @@ a/30 and a/40, single-threaded and one after another, into ``--work``; or, with
 * surge front: Z = x_front/a against T = t sqrt(2g/a) (Table 2), time shifted so that the
   simulated front passes Z = 1.44 at T = 1.19; mean and max relative error of Z over
   T in [0.8, 2.8] (``nadare.analysis.validation.compare_surge_front``). A run that stopped
-  early is compared over the part of the window it reached, and all runs are also compared
-  over the window that every run reached;
+  early is compared over the part of the window it reached, and then all runs are also
+  compared over the window that every run reached (an extra column);
 * residual height at the back wall: H = h/(2a) against tau = t sqrt(g/a) (Table 6). From
   each snapshot, h is the centre height of the highest fluid particle with x < 1.5 l0, plus
   l0/2. The table gives the mean |H_sim - H_ref| over the Table 6 points the run reached,
@@ -26,6 +26,7 @@ import argparse
 import json
 import re
 import subprocess
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -49,8 +50,10 @@ REF = HERE.parents[1].parent / "shared" / "validation"
 
 
 def run(out: Path, spacing: float, max_minutes: float) -> None:
-    """One ``nadare run``; a run over ``max_minutes`` is killed (and then left out)."""
-    cmd = ["nadare", "run", "dambreak-2d", "--out", str(out), "-q", "--threads", "1"]
+    """One ``nadare run`` (``python -m nadare``, so it runs the nadare this script imports, e.g.
+    from PYTHONPATH); a run over ``max_minutes`` is killed (and then left out)."""
+    cmd = [sys.executable, "-m", "nadare", "run", "dambreak-2d", "--out", str(out), "-q"]
+    cmd += ["--threads", "1"]
     for setting in (f"numerics.spacing_m={spacing!r}", *SETTINGS):
         cmd += ["--set", setting]
     try:
@@ -114,6 +117,8 @@ def main() -> None:
             continue
         runs[n] = (json.loads((out / "run.json").read_text()), ts, cmp)
     common = min(cmp.T.max() for _, _, cmp in runs.values())
+    # a column over the window every run reached, only if some run stopped before its end
+    partial = common < max(cmp.T.max() for _, _, cmp in runs.values())
 
     fig_z, ax_z = plt.subplots(figsize=(6, 4.5))
     fig_h, ax_h = plt.subplots(figsize=(6, 4.5))
@@ -129,13 +134,14 @@ def main() -> None:
         ax_h.plot(tau + tau_shift, H, DIVISIONS[n], label=label)
         both = front_comparison(ts, table2, hi=common)
         stop = "" if info["status"] == "completed" else f" at t = {info['time_s']:.3f} s"
+        stop += "" if info["status"] == "completed" else f" ({info['reason']})"
         rows.append(
             f"| a/{n} | {1e3 * spacing:.3f} | {info['particles']['fluid']} "
             f"| {info['status']}{stop} | {info['steps']} | {info['wall_time_s']:.0f} "
             f"| {cmp.shift:+.3f} | {cmp.T.max():.2f} ({cmp.T.size}) "
             f"| {100 * cmp.mean_relative_error:.1f} % | {100 * cmp.max_relative_error:.1f} % "
-            f"| {100 * both.mean_relative_error:.1f} % "
-            f"| {mean_abs_error(tau + tau_shift, H, table6)} "
+            + (f"| {100 * both.mean_relative_error:.1f} % " if partial else "")
+            + f"| {mean_abs_error(tau + tau_shift, H, table6)} "
             f"| {mean_abs_error(tau, H, table6)} |"
         )
 
@@ -156,10 +162,10 @@ def main() -> None:
     print(
         "| l0 | l0 (mm) | fluid particles | status | steps | wall (s) | shift ΔT "
         "| Z compared up to T (points) | mean rel. error Z | max rel. error Z "
-        f"| mean rel. error Z, T ≤ {common:.2f} | mean \\|ΔH\\| (shifted) "
-        "| mean \\|ΔH\\| (no shift) |"
+        + (f"| mean rel. error Z, T ≤ {common:.2f} " if partial else "")
+        + "| mean \\|ΔH\\| (shifted) | mean \\|ΔH\\| (no shift) |"
     )
-    print("|---" * 13 + "|")
+    print("|---" * (13 if partial else 12) + "|")
     print("\n".join(rows))
 
 

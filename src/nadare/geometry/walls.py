@@ -50,7 +50,6 @@ class BoxTank:
         lo = np.zeros_like(self.size)
         hi = self.size.copy()
         hi[-1] = self.size[-1] * 4.0 + 1.0
-        lo[-1] = -0.5 * self.size[-1] - 1.0
         return lo, hi
 
     def wall_particles(
@@ -68,4 +67,53 @@ class BoxTank:
         pts, depth = pts[keep], depth[keep]
         layer = np.rint(depth / spacing + 0.5).astype(int)
         kind = np.where(layer <= wall_layers, Kind.WALL, Kind.DUMMY).astype(np.int8)
-        return pts, kind
+        return pts, kind, depth
+
+
+@dataclass
+class Channel:
+    """A channel [0, size] (m) periodic along ``periodic`` axes, with a floor at z = 0,
+    an optional lid at z = size[-1] and side walls on non-periodic horizontal axes.
+
+    ``incline`` (rad) tilts gravity: the channel is a plane inclined downhill along +x.
+    """
+
+    size: np.ndarray
+    periodic: tuple[int, ...]
+    lid: bool
+    incline: float = 0.0
+
+    @property
+    def period(self) -> np.ndarray:
+        p = np.zeros(self.size.size)
+        for k in self.periodic:
+            p[k] = self.size[k]
+        return p
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.zeros_like(self.size)
+        hi = self.size.copy()
+        if not self.lid:
+            hi[-1] = self.size[-1] * 4.0 + 1.0
+        return lo, hi
+
+    def wall_particles(
+        self, spacing: float, layers: int, wall_layers: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        thick = layers * spacing
+        lo = -np.full(self.size.size, thick)
+        hi = self.size + thick
+        for k in self.periodic:
+            lo[k], hi[k] = 0.0, self.size[k]
+        if not self.lid:
+            hi[-1] = self.size[-1]
+        pts = lattice_points(lo, hi, spacing)
+        outside = np.maximum(np.maximum(-pts, pts - self.size), 0.0)
+        for k in self.periodic:
+            outside[:, k] = 0.0
+        depth = outside.max(axis=1)
+        keep = depth > 0.0
+        pts, depth = pts[keep], depth[keep]
+        layer = np.rint(depth / spacing + 0.5).astype(int)
+        kind = np.where(layer <= wall_layers, Kind.WALL, Kind.DUMMY).astype(np.int8)
+        return pts, kind, depth

@@ -2,6 +2,8 @@
 
 All kernels take arrays and scalars only. Radii ``re`` are in metres; the neighbour list
 may have been built with a larger radius (pairs beyond ``re`` have zero weight).
+``period`` (d,) gives the period (m) of each periodic axis and 0 for the others; pair
+vectors use the minimum-image convention.
 ``d`` is the spatial dimension, ``n0`` the reference number density of the radius used.
 """
 
@@ -14,16 +16,29 @@ from nadare.operators.kernel import weight
 
 
 @njit(cache=True, inline="always")
-def _distance(position, i, j):
+def _delta(position, i, j, k, period):
+    """(r_j − r_i)_k with the minimum-image convention on periodic axes (period[k] > 0)."""
+    d = position[j, k] - position[i, k]
+    length = period[k]
+    if length > 0.0:
+        if d > 0.5 * length:
+            d -= length
+        elif d < -0.5 * length:
+            d += length
+    return d
+
+
+@njit(cache=True, inline="always")
+def _distance(position, i, j, period):
     r2 = 0.0
     for k in range(position.shape[1]):
-        d = position[j, k] - position[i, k]
+        d = _delta(position, i, j, k, period)
         r2 += d * d
     return np.sqrt(r2)
 
 
 @njit(parallel=True, cache=True)
-def number_density(position, offset, index, re):
+def number_density(position, offset, index, period, re):
     """n_i = Σ_j w(|r_j − r_i|) (eq 14) and the neighbour count N_i within ``re``.
 
     Returns (n, count): (n,) float64 and (n,) int32.
@@ -35,7 +50,7 @@ def number_density(position, offset, index, re):
         s = 0.0
         c = 0
         for a in range(offset[i], offset[i + 1]):
-            r = _distance(position, i, index[a])
+            r = _distance(position, i, index[a], period)
             if r < re:
                 s += weight(r, re)
                 c += 1
@@ -45,7 +60,7 @@ def number_density(position, offset, index, re):
 
 
 @njit(parallel=True, cache=True)
-def fluid_neighbor_count(position, offset, index, is_fluid, re):
+def fluid_neighbor_count(position, offset, index, period, is_fluid, re):
     """Number of fluid neighbours within ``re`` of every particle, (n,) int32."""
     n = position.shape[0]
     count = np.zeros(n, dtype=np.int32)
@@ -53,23 +68,72 @@ def fluid_neighbor_count(position, offset, index, is_fluid, re):
         c = 0
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
-            if is_fluid[j] and _distance(position, i, j) < re:
+            if is_fluid[j] and _distance(position, i, j, period) < re:
                 c += 1
         count[i] = c
     return count
 
 
 @njit(parallel=True, cache=True)
+def wall_distance(position, offset, index, period, is_fluid, depth, floor):
+    """Distance d_i (m) of every fluid particle to the nearest wall face, ≥ ``floor``.
+
+    d_i = min over wall neighbours j of (|r_ij| − depth_j), depth_j being how far wall
+    particle j lies behind the face; +inf when no wall particle is a neighbour.
+    """
+    n = position.shape[0]
+    out = np.full(n, np.inf)
+    for i in prange(n):
+        if not is_fluid[i]:
+            continue
+        best = np.inf
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            if is_fluid[j] or depth[j] <= 0.0:
+                continue
+            d = _distance(position, i, j, period) - depth[j]
+            if d < best:
+                best = d
+        if best < np.inf:
+            out[i] = max(best, floor)
+    return out
+
+
+@njit(cache=True, inline="always")
+def mirror_factor(depth_j, distance_i, beta_max):
+    """1 + β, β = min(depth_j / d_i, β_max): the no-slip mirror velocity u_j = −β u_i of a
+    wall particle at rest (Morris, Fox & Zhu 1997; β_max = 1.5 there)."""
+    if distance_i == np.inf:
+        return 1.0
+    return 1.0 + min(depth_j / distance_i, beta_max)
+
+
+@njit(parallel=True, cache=True)
 def viscous_acceleration(
-    position, velocity, offset, index, is_fluid, nu, nu_wall, re, n0, lam, out
+    position,
+    velocity,
+    offset,
+    index,
+    period,
+    is_fluid,
+    nu,
+    nu_wall,
+    depth,
+    wall_dist,
+    beta_max,
+    re,
+    n0,
+    lam,
+    out,
 ):
     """Viscous acceleration ⟨ν∇²u⟩_i of fluid particles (Laplacian model, eq 12).
 
         ⟨ν∇²u⟩_i = 2d/(λ n0) Σ_j ν_ij (u_j − u_i) w(r_ij)
 
     ν_ij is the harmonic mean 2ν_iν_j/(ν_i+ν_j) for fluid pairs and ``nu_wall`` (m²/s)
-    for fluid–wall pairs (SPEC §2 table). Walls carry their own velocity (here zero,
-    no-slip). ``nu`` (n,) m²/s; result written into ``out`` (n, d), m/s², zero for walls.
+    for fluid–wall pairs (SPEC §2 table). Walls are at rest and no-slip: a wall particle
+    enters with the mirror velocity −β u_i (see :func:`mirror_factor`).
+    ``nu`` (n,) m²/s; result written into ``out`` (n, d), m/s², zero for walls.
     """
     n, dim = position.shape
     coef = 2.0 * dim / (lam * n0)
@@ -80,21 +144,23 @@ def viscous_acceleration(
             continue
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
-            r = _distance(position, i, j)
+            r = _distance(position, i, j, period)
             if r >= re:
                 continue
             if is_fluid[j]:
                 s = nu[i] + nu[j]
                 nij = 2.0 * nu[i] * nu[j] / s if s > 0.0 else 0.0
+                w = coef * nij * weight(r, re)
+                for k in range(dim):
+                    out[i, k] += w * (velocity[j, k] - velocity[i, k])
             else:
-                nij = nu_wall
-            w = coef * nij * weight(r, re)
-            for k in range(dim):
-                out[i, k] += w * (velocity[j, k] - velocity[i, k])
+                w = coef * nu_wall * weight(r, re) * mirror_factor(depth[j], wall_dist[i], beta_max)
+                for k in range(dim):
+                    out[i, k] -= w * velocity[i, k]
 
 
 @njit(parallel=True, cache=True)
-def velocity_divergence(position, velocity, offset, index, re, n0):
+def velocity_divergence(position, velocity, offset, index, period, re, n0):
     """⟨∇·u⟩_i = d/n0 Σ_j (u_j − u_i)·(r_j − r_i)/|r_ij|² w(r_ij) (divergence model), 1/s."""
     n, dim = position.shape
     div = np.zeros(n)
@@ -102,19 +168,21 @@ def velocity_divergence(position, velocity, offset, index, re, n0):
         s = 0.0
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
-            r = _distance(position, i, j)
+            r = _distance(position, i, j, period)
             if r >= re:
                 continue
             dot = 0.0
             for k in range(dim):
-                dot += (velocity[j, k] - velocity[i, k]) * (position[j, k] - position[i, k])
+                dot += (velocity[j, k] - velocity[i, k]) * _delta(position, i, j, k, period)
             s += dot / (r * r) * weight(r, re)
         div[i] = dim / n0 * s
     return div
 
 
 @njit(parallel=True, cache=True)
-def pressure_gradient(position, pressure, offset, index, is_fluid, in_pressure, re, n0, out):
+def pressure_gradient(
+    position, pressure, offset, index, period, is_fluid, in_pressure, re, n0, out
+):
     """⟨∇p⟩_i of fluid particles (gradient model, eq 11, Koshizuka & Oka 1996):
 
         ⟨∇p⟩_i = d/n0 Σ_j (p_j − p̂_i)/|r_ij|² (r_j − r_i) w(r_ij),
@@ -133,24 +201,24 @@ def pressure_gradient(position, pressure, offset, index, is_fluid, in_pressure, 
         pmin = pressure[i]
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
-            if in_pressure[j] and pressure[j] < pmin and _distance(position, i, j) < re:
+            if in_pressure[j] and pressure[j] < pmin and _distance(position, i, j, period) < re:
                 pmin = pressure[j]
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
             if not in_pressure[j]:
                 continue
-            r = _distance(position, i, j)
+            r = _distance(position, i, j, period)
             if r >= re:
                 continue
             f = (pressure[j] - pmin) / (r * r) * weight(r, re)
             for k in range(dim):
-                out[i, k] += f * (position[j, k] - position[i, k])
+                out[i, k] += f * _delta(position, i, j, k, period)
         for k in range(dim):
             out[i, k] *= dim / n0
 
 
 @njit(parallel=True, cache=True)
-def shear_rate(position, velocity, offset, index, is_fluid, re, n0, deviatoric):
+def shear_rate(position, velocity, offset, index, period, is_fluid, re, n0, deviatoric):
     """Shear rate γ̇ = √(½ ė_ab ė_ab) of fluid particles (SPEC eq 4), 1/s.
 
     ė = ∇u + ∇uᵀ with the velocity gradient from the MPS gradient model (eq 11),
@@ -166,14 +234,14 @@ def shear_rate(position, velocity, offset, index, is_fluid, re, n0, deviatoric):
         g = np.zeros((3, 3))
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
-            r = _distance(position, i, j)
+            r = _distance(position, i, j, period)
             if r >= re:
                 continue
             f = weight(r, re) / (r * r)
             for p in range(dim):
                 du = velocity[j, p] - velocity[i, p]
                 for q in range(dim):
-                    g[p, q] += du * (position[j, q] - position[i, q]) * f
+                    g[p, q] += du * _delta(position, i, j, q, period) * f
         trace = 0.0
         for p in range(dim):
             trace += g[p, p] * dim / n0

@@ -1,9 +1,10 @@
 """Cell-linked-list neighbour search producing a CSR neighbour list (one per step).
 
-Particles are binned into cubic cells of edge ``radius``; each particle looks at the 3^d
+Particles are binned into cells of edge ≥ ``radius``; each particle looks at the 3^d
 surrounding cells. The list is built in two passes (count, then fill) so it never
 overflows and is deterministic: neighbour order follows a stable counting sort.
-The same code serves 2D and 3D (in 2D the third cell index is always 0).
+The same code serves 2D and 3D (in 2D the third cell index is always 0). Periodic axes
+wrap the cell index and use minimum-image distances.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from nadare.operators.mps import _distance
+
 
 @dataclass
 class NeighborList:
@@ -21,11 +24,13 @@ class NeighborList:
     radius : search radius (m) the list was built with
     offset : (n+1,) int64
     index : (nnz,) int32
+    period : (d,) float64, period (m) of each periodic axis, 0 elsewhere
     """
 
     radius: float
     offset: np.ndarray
     index: np.ndarray
+    period: np.ndarray
 
     @property
     def pairs(self) -> int:
@@ -36,11 +41,18 @@ class NeighborList:
 
 
 @njit(cache=True)
-def _grid(position, radius):
+def _grid(position, radius, box_lo, period):
+    """Cell origin, cell edge and cell counts per axis (3 entries; unused axes: 1 cell)."""
     n, dim = position.shape
     origin = np.zeros(3)
+    edge = np.full(3, radius)
     dims = np.ones(3, dtype=np.int64)
     for k in range(dim):
+        if period[k] > 0.0:
+            origin[k] = box_lo[k]
+            dims[k] = max(int(period[k] / radius), 1)
+            edge[k] = period[k] / dims[k]
+            continue
         lo = position[0, k]
         hi = position[0, k]
         for i in range(n):
@@ -51,37 +63,35 @@ def _grid(position, radius):
                 hi = v
         origin[k] = lo
         dims[k] = int((hi - lo) / radius) + 1
-    return origin, dims
+    return origin, edge, dims
 
 
 @njit(cache=True, inline="always")
-def _cell_of(position, i, origin, inv, dims):
+def _cell_of(position, i, origin, edge, dims):
     dim = position.shape[1]
-    cx = min(int((position[i, 0] - origin[0]) * inv), dims[0] - 1)
-    cy = min(int((position[i, 1] - origin[1]) * inv), dims[1] - 1)
-    cz = 0
-    if dim == 3:
-        cz = min(int((position[i, 2] - origin[2]) * inv), dims[2] - 1)
-    return cx, cy, cz
+    c = np.zeros(3, dtype=np.int64)
+    for k in range(dim):
+        v = int((position[i, k] - origin[k]) / edge[k])
+        c[k] = min(max(v, 0), dims[k] - 1)
+    return c[0], c[1], c[2]
 
 
 @njit(cache=True)
-def cell_keys(position: np.ndarray, radius: float) -> np.ndarray:
-    """Linear cell index of every particle for cells of edge ``radius`` (m)."""
-    origin, dims = _grid(position, radius)
-    inv = 1.0 / radius
+def cell_keys(position: np.ndarray, radius: float, box_lo: np.ndarray, period: np.ndarray):
+    """Linear cell index of every particle for cells of edge ≥ ``radius`` (m)."""
+    origin, edge, dims = _grid(position, radius, box_lo, period)
     n = position.shape[0]
     keys = np.empty(n, dtype=np.int64)
     for i in range(n):
-        cx, cy, cz = _cell_of(position, i, origin, inv, dims)
+        cx, cy, cz = _cell_of(position, i, origin, edge, dims)
         keys[i] = cx + dims[0] * (cy + dims[1] * cz)
     return keys
 
 
 @njit(cache=True)
-def _bin(position, radius):
-    origin, dims = _grid(position, radius)
-    keys = cell_keys(position, radius)
+def _bin(position, radius, box_lo, period):
+    origin, edge, dims = _grid(position, radius, box_lo, period)
+    keys = cell_keys(position, radius, box_lo, period)
     ncell = dims[0] * dims[1] * dims[2]
     start = np.zeros(ncell + 1, dtype=np.int64)
     for i in range(keys.shape[0]):
@@ -94,55 +104,69 @@ def _bin(position, radius):
         c = keys[i]
         order[fill[c]] = i
         fill[c] += 1
-    return origin, dims, start, order
+    return origin, edge, dims, start, order
+
+
+@njit(cache=True, inline="always")
+def _span(c, nc, periodic):
+    """First cell offset and count of the cells to visit along one axis."""
+    if periodic:
+        if nc >= 3:
+            return c - 1, 3
+        return 0, nc
+    lo = max(c - 1, 0)
+    return lo, min(c + 1, nc - 1) - lo + 1
 
 
 @njit(cache=True)
-def _rows_near(position, radius, origin, dims, seed):
+def _rows_near(position, origin, edge, dims, period, seed):
     """1 for particles in a cell adjacent to a cell holding a seed particle."""
-    n, dim = position.shape
-    inv = 1.0 / radius
+    n = position.shape[0]
     marked = np.zeros(dims[0] * dims[1] * dims[2], dtype=np.uint8)
+    px, py, pz = period[0] > 0, period[1] > 0, (period.shape[0] == 3 and period[2] > 0)
     for i in range(n):
-        if seed[i]:
-            cx, cy, cz = _cell_of(position, i, origin, inv, dims)
-            for z in range(max(cz - 1, 0), min(cz + 1, dims[2] - 1) + 1):
-                for y in range(max(cy - 1, 0), min(cy + 1, dims[1] - 1) + 1):
-                    for x in range(max(cx - 1, 0), min(cx + 1, dims[0] - 1) + 1):
-                        marked[x + dims[0] * (y + dims[1] * z)] = 1
+        if not seed[i]:
+            continue
+        cx, cy, cz = _cell_of(position, i, origin, edge, dims)
+        z0, nz = _span(cz, dims[2], pz)
+        y0, ny = _span(cy, dims[1], py)
+        x0, nx = _span(cx, dims[0], px)
+        for z in range(z0, z0 + nz):
+            for y in range(y0, y0 + ny):
+                for x in range(x0, x0 + nx):
+                    c = (x % dims[0]) + dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
+                    marked[c] = 1
     rows = np.zeros(n, dtype=np.uint8)
     for i in range(n):
-        cx, cy, cz = _cell_of(position, i, origin, inv, dims)
+        cx, cy, cz = _cell_of(position, i, origin, edge, dims)
         rows[i] = marked[cx + dims[0] * (cy + dims[1] * cz)]
     return rows
 
 
 @njit(parallel=True, cache=True)
-def _scan(position, radius, origin, dims, start, order, rows, offset, index, fill):
-    n, dim = position.shape
-    inv = 1.0 / radius
-    r2max = radius * radius
+def _scan(position, radius, origin, edge, dims, start, order, rows, period, offset, index, fill):
+    n = position.shape[0]
+    px, py, pz = period[0] > 0, period[1] > 0, (period.shape[0] == 3 and period[2] > 0)
     for i in prange(n):
         if not rows[i]:
             if not fill:
                 offset[i + 1] = 0
             continue
-        cx, cy, cz = _cell_of(position, i, origin, inv, dims)
+        cx, cy, cz = _cell_of(position, i, origin, edge, dims)
+        z0, nz = _span(cz, dims[2], pz)
+        y0, ny = _span(cy, dims[1], py)
+        x0, nx = _span(cx, dims[0], px)
         count = 0
         write = offset[i]
-        for z in range(max(cz - 1, 0), min(cz + 1, dims[2] - 1) + 1):
-            for y in range(max(cy - 1, 0), min(cy + 1, dims[1] - 1) + 1):
-                for x in range(max(cx - 1, 0), min(cx + 1, dims[0] - 1) + 1):
-                    c = x + dims[0] * (y + dims[1] * z)
+        for z in range(z0, z0 + nz):
+            for y in range(y0, y0 + ny):
+                for x in range(x0, x0 + nx):
+                    c = (x % dims[0]) + dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
                     for s in range(start[c], start[c + 1]):
                         j = order[s]
                         if j == i:
                             continue
-                        r2 = 0.0
-                        for k in range(dim):
-                            d = position[j, k] - position[i, k]
-                            r2 += d * d
-                        if r2 < r2max:
+                        if _distance(position, i, j, period) < radius:
                             if fill:
                                 index[write + count] = j
                             count += 1
@@ -150,30 +174,49 @@ def _scan(position, radius, origin, dims, start, order, rows, offset, index, fil
             offset[i + 1] = count
 
 
+def _periodic(dim: int, period: np.ndarray | None, box_lo: np.ndarray | None):
+    p = np.zeros(dim) if period is None else np.asarray(period, dtype=float)
+    lo = np.zeros(dim) if box_lo is None else np.asarray(box_lo, dtype=float)
+    return p, lo
+
+
 def build_neighbor_list(
-    position: np.ndarray, radius: float, seed: np.ndarray | None = None
+    position: np.ndarray,
+    radius: float,
+    seed: np.ndarray | None = None,
+    period: np.ndarray | None = None,
+    box_lo: np.ndarray | None = None,
 ) -> NeighborList:
     """Neighbours within ``radius`` (m), excluding the particle itself.
 
     With a ``seed`` mask (n,) uint8, only particles within ``radius`` of a seed particle
     (the fluid) get a row; the others have none. Every neighbour of a seed particle
     still appears in the seed's row. This makes the cost follow the flow, not the walls.
+    ``period`` (d,) m and ``box_lo`` (d,) m describe periodic axes [lo, lo + period);
+    positions must already be wrapped into them.
     """
-    n = position.shape[0]
-    origin, dims, start, order = _bin(position, radius)
+    n, dim = position.shape
+    period, box_lo = _periodic(dim, period, box_lo)
+    origin, edge, dims, start, order = _bin(position, radius, box_lo, period)
     if seed is None:
         rows = np.ones(n, dtype=np.uint8)
     else:
-        rows = _rows_near(position, radius, origin, dims, seed)
+        rows = _rows_near(position, origin, edge, dims, period, seed)
     offset = np.zeros(n + 1, dtype=np.int64)
-    dummy = np.empty(0, dtype=np.int32)
-    _scan(position, radius, origin, dims, start, order, rows, offset, dummy, False)
+    empty = np.empty(0, dtype=np.int32)
+    _scan(position, radius, origin, edge, dims, start, order, rows, period, offset, empty, False)
     np.cumsum(offset, out=offset)
     index = np.empty(int(offset[-1]), dtype=np.int32)
-    _scan(position, radius, origin, dims, start, order, rows, offset, index, True)
-    return NeighborList(radius=radius, offset=offset, index=index)
+    _scan(position, radius, origin, edge, dims, start, order, rows, period, offset, index, True)
+    return NeighborList(radius=radius, offset=offset, index=index, period=period)
 
 
-def locality_order(position: np.ndarray, radius: float) -> np.ndarray:
+def locality_order(
+    position: np.ndarray,
+    radius: float,
+    period: np.ndarray | None = None,
+    box_lo: np.ndarray | None = None,
+) -> np.ndarray:
     """A permutation that sorts particles by cell, so neighbours sit close in memory."""
-    return np.argsort(cell_keys(position, radius), kind="stable")
+    period, box_lo = _periodic(position.shape[1], period, box_lo)
+    return np.argsort(cell_keys(position, radius, box_lo, period), kind="stable")

@@ -31,6 +31,7 @@ def classify_unknowns(
     position,
     offset,
     index,
+    period,
     number_density,
     count,
     is_fluid,
@@ -65,7 +66,7 @@ def classify_unknowns(
             near = False
             for a in range(offset[i], offset[i + 1]):
                 j = index[a]
-                if is_fluid[j] and _distance(position, i, j) < re_laplacian:
+                if is_fluid[j] and _distance(position, i, j, period) < re_laplacian:
                     near = True
                     break
             if not near:
@@ -75,7 +76,7 @@ def classify_unknowns(
 
 
 @njit(parallel=True, cache=True)
-def assemble_poisson(position, offset, index, active, unknown, re, lam, n0, coeff, diag):
+def assemble_poisson(position, offset, index, period, active, unknown, re, lam, n0, coeff, diag):
     """Fill the pair coefficients a_ij (float32, per neighbour entry) and diagonal A_ii.
 
     ``active``: particles that carry a pressure this step (fluid, and walls that are
@@ -92,7 +93,7 @@ def assemble_poisson(position, offset, index, active, unknown, re, lam, n0, coef
                 j = index[a]
                 if not active[j]:
                     continue
-                r = _distance(position, i, j)
+                r = _distance(position, i, j, period)
                 if r < re:
                     v = c * weight(r, re)
                     coeff[a] = v

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from nadare.operators.mps import _distance
+from nadare.operators.mps import _delta, _distance
 
 
 @njit(parallel=True, cache=True)
-def _collide(position, velocity, offset, index, is_fluid, distance, restitution, dt):
+def _collide(position, velocity, offset, index, period, is_fluid, distance, restitution, dt):
     n, dim = position.shape
     old = velocity.copy()
     hits = 0
@@ -29,19 +29,19 @@ def _collide(position, velocity, offset, index, is_fluid, distance, restitution,
         hit = 0
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
-            r = _distance(position, i, j)
+            r = _distance(position, i, j, period)
             if r >= distance or r <= 0.0:
                 continue
             vn = 0.0
             for k in range(dim):
-                vn += (old[i, k] - old[j, k]) * (position[j, k] - position[i, k])
+                vn += (old[i, k] - old[j, k]) * _delta(position, i, j, k, period)
             vn /= r
             if vn <= 0.0:
                 continue
             share = 0.5 if is_fluid[j] else 1.0
             impulse = (1.0 + restitution) * share * vn
             for k in range(dim):
-                velocity[i, k] -= impulse * (position[j, k] - position[i, k]) / r
+                velocity[i, k] -= impulse * _delta(position, i, j, k, period) / r
             hit = 1
         hits += hit
     for i in prange(n):
@@ -68,6 +68,7 @@ class Collision:
                 velocity,
                 neighbors.offset,
                 neighbors.index,
+                neighbors.period,
                 is_fluid,
                 self.distance_m,
                 self.restitution,

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nadare.geometry.lattice import lattice_points
-from nadare.geometry.walls import BoxTank, WallSource, wall_layer_count
+from nadare.geometry.walls import BoxTank, Channel, WallSource, wall_layer_count
 from nadare.operators.kernel import ReferenceValues, lattice_offsets, reference_values
 from nadare.operators.solvers import make_solver
 from nadare.physics.collision import Collision
@@ -21,14 +21,22 @@ from nadare.scenario.schema import Scenario
 from nadare.state import Kind, Particles
 from nadare.step.semi_implicit import SemiImplicitStep, StepSettings
 
+#: ρ of snow, not given by the paper (SPEC §2 table: our default), kg/m³.
+SNOW_DENSITY = 300.0
+#: ν_wall as printed in the paper, "6.25 × 10^2 m²/s" (SPEC §2; possibly 6.25 × 10⁻²).
+PAPER_WALL_VISCOSITY = 6.25e2
+
 
 def resolve(scenario: Scenario) -> Scenario:
     """A copy with every derived default written out (saved with the results)."""
     s = scenario.model_copy(deep=True)
     if s.numerics.re_laplacian is None:
         s.numerics.re_laplacian = s.re_laplacian
+    snow = s.material.rheology != "newtonian"
+    if s.material.density_kg_m3 is None:
+        s.material.density_kg_m3 = SNOW_DENSITY if snow else 1000.0
     if s.material.wall_viscosity_m2_s is None:
-        s.material.wall_viscosity_m2_s = s.material.viscosity_m2_s
+        s.material.wall_viscosity_m2_s = PAPER_WALL_VISCOSITY if snow else s.material.viscosity_m2_s
     if s.numerics.fail_speed_m_s is None:
         drop = max(s.domain.size_m[-1], s.numerics.spacing_m)
         s.numerics.fail_speed_m_s = float(10.0 * np.sqrt(2 * abs(s.numerics.gravity_m_s2) * drop))
@@ -43,15 +51,50 @@ class Geometry:
     fluid: np.ndarray
     wall: np.ndarray
     wall_kind: np.ndarray
+    wall_depth: np.ndarray
     reference: ReferenceValues
     layers: int
+
+
+AXES = {"x": 0, "y": 1}
+
+
+def build_walls(s: Scenario) -> WallSource:
+    """The domain's wall source; periodic lengths must be whole multiples of l0."""
+    size = np.asarray(s.domain.size_m, dtype=float)
+    if s.domain.kind == "tank":
+        return BoxTank(size)
+    periodic = tuple(sorted({AXES[a] for a in s.domain.periodic}))
+    l0 = s.numerics.spacing_m
+    for k in periodic:
+        cells = size[k] / l0
+        if abs(cells - round(cells)) > 1e-6:
+            raise ScenarioError(
+                f"domain.size_m[{k}] = {size[k]} m is periodic but not a whole multiple of "
+                f"numerics.spacing_m = {l0} m"
+            )
+        if size[k] < 2 * (max(s.numerics.re_density, s.re_laplacian) + 0.5) * l0:
+            raise ScenarioError(
+                f"domain.size_m[{k}] = {size[k]} m is too short to be periodic: it must exceed "
+                "twice the Laplacian radius"
+            )
+    return Channel(size, periodic, s.domain.lid, np.radians(s.domain.incline_deg))
+
+
+def gravity_vector(s: Scenario, walls: WallSource) -> np.ndarray:
+    """g (m/s²), −z, tilted by the channel's incline (downhill along +x)."""
+    g = np.zeros(s.dimension)
+    angle = getattr(walls, "incline", 0.0)
+    g[0] = s.numerics.gravity_m_s2 * np.sin(angle)
+    g[-1] = -s.numerics.gravity_m_s2 * np.cos(angle)
+    return g
 
 
 def build_geometry(s: Scenario) -> Geometry:
     """Lattice-filled release and wall particles, with the lattice reference values."""
     l0 = s.numerics.spacing_m
     ref = reference_values(l0, s.dimension, s.numerics.re_density * l0, s.re_laplacian * l0)
-    tank = BoxTank(np.asarray(s.domain.size_m, dtype=float))
+    tank = build_walls(s)
     layers = wall_layer_count(l0, ref.re_density, ref.re_laplacian)
     if s.numerics.wall_layers > layers:
         raise ScenarioError(
@@ -62,7 +105,11 @@ def build_geometry(s: Scenario) -> Geometry:
     for i, region in enumerate(s.release):
         lo, hi = np.asarray(region.min_m), np.asarray(region.max_m)
         inner_hi = tank.size
-        if np.any(lo < -1e-12) or np.any(hi[:-1] > inner_hi[:-1] + 1e-12):
+        if (
+            np.any(lo < -1e-12)
+            or np.any(hi[:-1] > inner_hi[:-1] + 1e-12)
+            or (getattr(tank, "lid", False) and hi[-1] > inner_hi[-1] + 1e-12)
+        ):
             raise ScenarioError(
                 f"release[{i}]: box {region.min_m}–{region.max_m} m is not inside the tank "
                 f"[0, {s.domain.size_m}] m (domain.size_m)"
@@ -75,8 +122,8 @@ def build_geometry(s: Scenario) -> Geometry:
             )
         blocks.append(pts)
     fluid = np.unique(np.concatenate(blocks), axis=0)
-    wall, wall_kind = tank.wall_particles(l0, layers, s.numerics.wall_layers)
-    return Geometry(tank, fluid, wall, wall_kind, ref, layers)
+    wall, wall_kind, wall_depth = tank.wall_particles(l0, layers, s.numerics.wall_layers)
+    return Geometry(tank, fluid, wall, wall_kind, wall_depth, ref, layers)
 
 
 def estimate(s: Scenario) -> dict:
@@ -119,17 +166,40 @@ def build_particles(s: Scenario, geo: Geometry) -> Particles:
         )
     position = np.concatenate([geo.fluid, geo.wall])
     kind = np.concatenate([np.full(geo.fluid.shape[0], Kind.FLUID, np.int8), geo.wall_kind])
-    return Particles.from_arrays(position, kind)
+    particles = Particles.from_arrays(position, kind)
+    particles.extra["wall_depth"] = np.concatenate([np.zeros(geo.fluid.shape[0]), geo.wall_depth])
+    return particles
 
 
 def suggest_spacing(s: Scenario, n: int) -> float:
     return s.numerics.spacing_m * (n / s.limits.max_particles) ** (1.0 / s.dimension) * 1.05
 
 
+def build_rheology(s: Scenario):
+    """The rheology model named by material.rheology, with its parameters (SI)."""
+    mat = s.material
+    cls = RHEOLOGIES[mat.rheology]
+    if mat.rheology == "newtonian":
+        return cls(viscosity=mat.viscosity_m2_s, wall_viscosity=mat.wall_viscosity_m2_s)
+    extra = {"dilatant_shear_rate": mat.dilatant_shear_rate_1_s} if cls.dilatant else {}
+    return cls(
+        density=mat.density_kg_m3,
+        plastic_viscosity=mat.plastic_viscosity_pa_s,
+        cohesion=mat.cohesion_pa,
+        friction_angle=mat.friction_angle_deg,
+        regularisation=mat.regularisation_s,
+        wall_viscosity=mat.wall_viscosity_m2_s,
+        max_viscosity=mat.max_viscosity_pa_s,
+        **extra,
+    )
+
+
 def build_step(s: Scenario, ref: ReferenceValues) -> SemiImplicitStep:
+    s = resolve(s)
     num, mat = s.numerics, s.material
-    gravity = np.zeros(s.dimension)
-    gravity[-1] = -num.gravity_m_s2
+    walls = build_walls(s)
+    gravity = gravity_vector(s, walls)
+    period = getattr(walls, "period", np.zeros(s.dimension))
     settings = StepSettings(
         density=mat.density_kg_m3,
         gravity=gravity,
@@ -141,13 +211,13 @@ def build_step(s: Scenario, ref: ReferenceValues) -> SemiImplicitStep:
         clip_negative_pressure=num.clip_negative_pressure,
         reorder_every=num.reorder_every,
         wall_surface=num.wall_surface,
+        viscous=num.viscous,
+        viscous_tolerance=num.viscous_tolerance,
+        mirror_beta_max=num.wall_mirror_beta_max,
+        period=period,
+        box_lo=np.zeros(s.dimension),
     )
-    rheology = RHEOLOGIES[mat.rheology](
-        viscosity=mat.viscosity_m2_s,
-        wall_viscosity=(
-            mat.wall_viscosity_m2_s if mat.wall_viscosity_m2_s is not None else mat.viscosity_m2_s
-        ),
-    )
+    rheology = build_rheology(s)
     solver = make_solver(num.pressure_solver, num.pressure_tolerance, num.pressure_max_iterations)
     collision = Collision(num.collision_distance * num.spacing_m, num.collision_restitution)
     return SemiImplicitStep(ref, settings, rheology, solver, collision)

@@ -19,13 +19,28 @@ class Strict(BaseModel):
 
 
 class Material(Strict):
-    """Flowing material. rheology: name of a registered model (physics/rheology)."""
+    """Flowing material. rheology: name of a registered model (physics/rheology).
 
-    rheology: Literal["newtonian"] = "newtonian"
-    density_kg_m3: Positive = 1000.0
+    newtonian uses viscosity_m2_s; bingham and bingham-dilatant (SPEC eqs 6–8) use the
+    plastic viscosity, cohesion, friction angle, regularisation m and (dilatant) γ̇0, with
+    the paper's values as defaults (SPEC §2).
+    """
+
+    rheology: Literal["newtonian", "bingham", "bingham-dilatant"] = "newtonian"
+    density_kg_m3: Positive | None = Field(
+        default=None, description="default 1000 (newtonian) or 300 (snow models, ours)"
+    )
     viscosity_m2_s: NonNegative = 1.0e-6
+    plastic_viscosity_pa_s: NonNegative = 0.01
+    cohesion_pa: NonNegative = 100.0
+    friction_angle_deg: Annotated[float, Field(ge=0, lt=90)] = 24.0
+    regularisation_s: Positive = 100.0
+    dilatant_shear_rate_1_s: Positive = 5.0
+    max_viscosity_pa_s: Positive | None = None
     wall_viscosity_m2_s: NonNegative | None = Field(
-        default=None, description="ν used between wall and fluid particles; default = viscosity"
+        default=None,
+        description="ν between wall and fluid particles; default = viscosity_m2_s (newtonian) "
+        "or 625 m²/s as printed in the paper (snow models; see SPEC §2)",
     )
 
 
@@ -34,6 +49,16 @@ class Tank(Strict):
 
     kind: Literal["tank"] = "tank"
     size_m: list[Positive]
+
+
+class ChannelDomain(Strict):
+    """A channel [0, size_m] periodic along ``periodic``, floor at z = 0, optional lid."""
+
+    kind: Literal["channel"] = "channel"
+    size_m: list[Positive]
+    periodic: list[Literal["x", "y"]] = ["x"]
+    lid: bool = False
+    incline_deg: Annotated[float, Field(ge=0, le=90)] = 0.0
 
 
 class BoxRelease(Strict):
@@ -74,6 +99,9 @@ class Numerics(Strict):
     wall_surface: Literal["excluded", "dirichlet"] = "excluded"
     source_relaxation: Annotated[float, Field(ge=0, le=1)] = 0.01
     pressure_solver: Literal["cg", "amg"] = "cg"
+    viscous: Literal["implicit", "explicit"] = "implicit"
+    viscous_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
+    wall_mirror_beta_max: NonNegative = 6.0
     pressure_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
     pressure_max_iterations: Annotated[int, Field(ge=1)] = 5000
     clip_negative_pressure: bool = True
@@ -107,7 +135,7 @@ class Scenario(Strict):
     description: str = ""
     dimension: Literal[2, 3]
     material: Material = Material()
-    domain: Tank
+    domain: Annotated[Tank | ChannelDomain, Field(discriminator="kind")]
     release: list[BoxRelease] = Field(min_length=1)
     numerics: Numerics
     output: Output = Output()

@@ -42,7 +42,7 @@ def front_position(
         keep = fluid.astype(bool)
     else:
         count = fluid_neighbor_count(
-            particles.position, neighbors.offset, neighbors.index, fluid, radius
+            particles.position, neighbors.offset, neighbors.index, neighbors.period, fluid, radius
         )
         keep = fluid.astype(bool) & (count >= min_fluid_neighbors)
     if not keep.any():

@@ -70,6 +70,8 @@ class Totals:
     unconverged_steps: int = 0
     collisions: int = 0
     particle_steps: int = 0
+    viscous_iterations: int = 0
+    viscosity_capped: int = 0
     timings: dict[str, float] = field(default_factory=dict)
     density_ratio_first: float = float("nan")
     density_ratio_last: float = float("nan")
@@ -78,6 +80,8 @@ class Totals:
 
     def add(self, info: StepInfo, n: int, ratio: float) -> None:
         self.steps += 1
+        self.viscous_iterations += info.viscous_iterations
+        self.viscosity_capped += info.viscosity_capped
         self.iterations += info.iterations
         self.max_iterations = max(self.max_iterations, info.iterations)
         self.unconverged_steps += 0 if info.converged else 1
@@ -128,14 +132,15 @@ class Simulation:
     # -- time step ---------------------------------------------------------------------
     def choose_dt(self) -> float:
         s = self.settings
-        rheo = self.stepper.rheology
+        st = self.stepper
         dt = stable_dt(
             diag.max_speed(self.particles),
             s.spacing,
             s.courant,
             s.max_dt,
-            rheo.max_viscosity(),
-            s.diffusion_number,
+            st.max_viscosity,
+            s.diffusion_number if st.diffusion_limited else 0.0,
+            float(np.linalg.norm(st.settings.gravity)),
         )
         dt = min(dt, s.end_time - self.time)
         for w in self.writers:
@@ -179,7 +184,10 @@ class Simulation:
         if speed > s.fail_speed:
             raise SimulationFailed(
                 f"max speed {speed:.3g} m/s exceeds numerics.fail_speed_m_s = "
-                f"{s.fail_speed:.3g} m/s (the flow blew up)", self.step, self.time)
+                f"{s.fail_speed:.3g} m/s (the flow blew up)",
+                self.step,
+                self.time,
+            )
         courant = speed * dt / s.spacing
         if courant > s.fail_courant:
             raise SimulationFailed(

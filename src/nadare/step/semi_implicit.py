@@ -3,10 +3,11 @@
 One call of :meth:`SemiImplicitStep.advance` moves the particles by one Δt:
 
 1. neighbour list at rⁿ (radius max(re) + skin), reused by every operator of the step;
-2. predictor u* = u + Δt (ν∇²u + g), r* = r + Δt u*, then the collision safeguard;
+2. predictor: shear rate and apparent viscosity, u* = u + Δt (⟨ν∇²u⟩ + g) (explicit, or
+   implicit in the viscous term), r* = r + Δt u*, then the collision safeguard;
 3. n* at r*, free-surface detection, pressure Poisson equation with the mixed source
    term, solved by a warm-started CG;
-4. corrector u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt (u − u*).
+4. corrector u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt (u − u*), periodic wrap.
 """
 
 from __future__ import annotations
@@ -20,14 +21,28 @@ from nadare.operators.kernel import ReferenceValues
 from nadare.operators.mps import (
     number_density,
     pressure_gradient,
+    shear_rate,
     velocity_divergence,
     viscous_acceleration,
+    wall_distance,
 )
 from nadare.operators.neighbors import NeighborList, build_neighbor_list, locality_order
-from nadare.operators.pressure import PoissonSystem, assemble_poisson, classify_unknowns
+from nadare.operators.pressure import (
+    PoissonSystem,
+    assemble_poisson,
+    classify_unknowns,
+    conjugate_gradient,
+)
 from nadare.operators.solvers import PressureSolver, SolveResult
+from nadare.operators.viscous import implicit_velocity
 from nadare.physics.collision import Collision
 from nadare.state import Kind, Particles
+
+#: Smallest fluid–wall-face distance (× l0) used in the no-slip mirror factor.
+WALL_DISTANCE_FLOOR = 0.1
+
+#: Relative diagonal shift of the pressure matrix (see :meth:`SemiImplicitStep.assemble`).
+PRESSURE_REGULARISATION = 1.0e-9
 
 
 @dataclass
@@ -36,6 +51,7 @@ class StepSettings:
 
     source_mode: "mixed" — RHS = (ρ/Δt)⟨∇·u*⟩ − γ (ρ/Δt²)(n* − n0)/n0
     (Tanaka & Masunaga 2010); "density" — RHS = −(ρ/Δt²)(n* − n0)/n0 (SPEC §4 step 3).
+    viscous: "implicit" or "explicit". period / box_lo: periodic axes (0 = not periodic).
     """
 
     density: float
@@ -48,6 +64,12 @@ class StepSettings:
     clip_negative_pressure: bool
     reorder_every: int
     wall_surface: str = "excluded"
+    viscous: str = "explicit"
+    viscous_tolerance: float = 1e-8
+    viscous_max_iterations: int = 2000
+    mirror_beta_max: float = 6.0
+    period: np.ndarray | None = None
+    box_lo: np.ndarray | None = None
 
 
 @dataclass
@@ -55,6 +77,8 @@ class StepInfo:
     iterations: int = 0
     residual: float = 0.0
     converged: bool = True
+    viscous_iterations: int = 0
+    viscosity_capped: int = 0
     unknowns: int = 0
     surface: int = 0
     collisions: int = 0
@@ -78,10 +102,20 @@ class SemiImplicitStep:
         self.solver = solver
         self.collision = collision
         self.radius = max(reference.re_density, reference.re_laplacian) + settings.neighbor_skin
+        dim = reference.dim
+        self.period = np.zeros(dim) if settings.period is None else np.asarray(settings.period)
+        self.box_lo = np.zeros(dim) if settings.box_lo is None else np.asarray(settings.box_lo)
         self.steps_done = 0
         self.neighbors: NeighborList | None = None
         self.last_number_density: np.ndarray | None = None
         self.last_surface: np.ndarray | None = None
+        self.max_viscosity = 0.0
+        self.closed = False
+
+    @property
+    def diffusion_limited(self) -> bool:
+        """Whether Δt must respect the explicit viscous limit."""
+        return self.settings.viscous == "explicit"
 
     # -- helpers -------------------------------------------------------------------------
     @staticmethod
@@ -93,9 +127,13 @@ class SemiImplicitStep:
     def update_neighbors(self, particles: Particles) -> NeighborList:
         every = self.settings.reorder_every
         if every > 0 and self.steps_done % every == 0:
-            particles.reorder(locality_order(particles.position, self.radius))
+            particles.reorder(
+                locality_order(particles.position, self.radius, self.period, self.box_lo)
+            )
         seed = (particles.kind == Kind.FLUID).astype(np.uint8)
-        self.neighbors = build_neighbor_list(particles.position, self.radius, seed)
+        self.neighbors = build_neighbor_list(
+            particles.position, self.radius, seed, self.period, self.box_lo
+        )
         return self.neighbors
 
     # -- the step ------------------------------------------------------------------------
@@ -105,9 +143,9 @@ class SemiImplicitStep:
         nb = self.update_neighbors(particles)
         clock.lap("neighbors")
         is_fluid, in_pressure = self.masks(particles)
-        u_star, r_star = self.predict(particles, nb, is_fluid, dt)
+        u_star, r_star = self.predict(particles, nb, is_fluid, dt, info, clock)
         info.collisions = self.collision.apply(r_star, u_star, nb, is_fluid, dt)
-        n_star, count = number_density(r_star, nb.offset, nb.index, self.ref.re_density)
+        n_star, count = number_density(r_star, nb.offset, nb.index, nb.period, self.ref.re_density)
         clock.lap("operators")
         system, surface, active = self.assemble(
             r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt
@@ -129,29 +167,104 @@ class SemiImplicitStep:
         self.steps_done += 1
         return info
 
-    def predict(self, particles: Particles, nb: NeighborList, is_fluid, dt: float):
-        """u* = u + Δt(⟨ν∇²u⟩ + g), r* = r + Δt u* for fluid particles (step 1)."""
+    def viscosity(self, particles: Particles, nb: NeighborList, is_fluid) -> tuple:
+        """Apparent kinematic viscosity per particle (m²/s) and the capped count."""
+        gamma = None
+        if self.rheology.needs_shear_rate:
+            gamma = shear_rate(
+                particles.position,
+                particles.velocity,
+                nb.offset,
+                nb.index,
+                nb.period,
+                is_fluid,
+                self.ref.re_density,
+                self.ref.n0_density,
+                self.ref.dim == 3,
+            )
         nu = np.empty(particles.n)
-        self.rheology.kinematic_viscosity(None, particles.pressure, nu)
-        accel = np.empty_like(particles.velocity)
-        viscous_acceleration(
+        capped = self.rheology.kinematic_viscosity(gamma, particles.pressure, is_fluid, nu)
+        fluid = is_fluid.astype(bool)
+        self.max_viscosity = max(float(nu[fluid].max(initial=0.0)), self.rheology.wall_viscosity)
+        return nu, capped
+
+    def predict(
+        self, particles: Particles, nb: NeighborList, is_fluid, dt: float, info: StepInfo, clock
+    ):
+        """u* = u + Δt(⟨ν∇²u⟩ + g), r* = r + Δt u* for fluid particles (step 1)."""
+        nu, info.viscosity_capped = self.viscosity(particles, nb, is_fluid)
+        fluid = is_fluid.astype(bool)
+        g = self.settings.gravity
+        depth = particles.extra.get("wall_depth")
+        if depth is None:
+            depth = np.zeros(particles.n)
+        wall_dist = wall_distance(
             particles.position,
-            particles.velocity,
             nb.offset,
             nb.index,
+            nb.period,
             is_fluid,
-            nu,
-            self.rheology.wall_viscosity,
-            self.ref.re_laplacian,
-            self.ref.n0_laplacian,
-            self.ref.lambda_laplacian,
-            accel,
+            depth,
+            WALL_DISTANCE_FLOOR * self.ref.spacing,
         )
-        fluid = is_fluid.astype(bool)
-        accel[fluid] += self.settings.gravity
-        u_star = particles.velocity + dt * accel
-        r_star = particles.position + dt * u_star * fluid[:, None]
+        beta_max = self.settings.mirror_beta_max
+        if self.settings.viscous == "implicit":
+            clock.lap("operators")
+            u_star, info.viscous_iterations = implicit_velocity(
+                particles.position,
+                particles.velocity,
+                nb,
+                is_fluid,
+                nu,
+                self.rheology.wall_viscosity,
+                depth,
+                wall_dist,
+                beta_max,
+                self.ref,
+                dt,
+                g,
+                self._viscous_solve,
+            )
+            clock.lap("viscous_solve")
+        else:
+            accel = np.empty_like(particles.velocity)
+            viscous_acceleration(
+                particles.position,
+                particles.velocity,
+                nb.offset,
+                nb.index,
+                nb.period,
+                is_fluid,
+                nu,
+                self.rheology.wall_viscosity,
+                depth,
+                wall_dist,
+                beta_max,
+                self.ref.re_laplacian,
+                self.ref.n0_laplacian,
+                self.ref.lambda_laplacian,
+                accel,
+            )
+            accel[fluid] += g
+            u_star = particles.velocity + dt * accel
+        u_star[~fluid] = 0.0
+        r_star = particles.position + dt * u_star
         return u_star, r_star
+
+    def _viscous_solve(self, coeff, diag, b, x) -> int:
+        nb = self.neighbors
+        it, _ = conjugate_gradient(
+            nb.offset,
+            nb.index,
+            coeff,
+            diag,
+            (diag > 0).astype(np.uint8),
+            b,
+            x,
+            self.settings.viscous_tolerance,
+            self.settings.viscous_max_iterations,
+        )
+        return int(it)
 
     def assemble(self, r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt):
         """Free surface, unknowns, coefficients and source term of the PPE (steps 2–3)."""
@@ -160,6 +273,7 @@ class SemiImplicitStep:
             r_star,
             nb.offset,
             nb.index,
+            nb.period,
             n_star,
             count,
             is_fluid,
@@ -171,7 +285,7 @@ class SemiImplicitStep:
             ref.re_laplacian,
         )
         active = is_fluid | unknown
-        if self.settings.wall_surface == "dirichlet":
+        if s.wall_surface == "dirichlet":
             active = active | (surface & (in_pressure & ~is_fluid))
         coeff = np.empty(nb.index.shape[0], dtype=np.float32)
         diag = np.empty(r_star.shape[0])
@@ -179,6 +293,7 @@ class SemiImplicitStep:
             r_star,
             nb.offset,
             nb.index,
+            nb.period,
             active,
             unknown,
             ref.re_laplacian,
@@ -187,23 +302,35 @@ class SemiImplicitStep:
             coeff,
             diag,
         )
+        # A tiny diagonal shift keeps a closed domain without free surface (a periodic
+        # channel with a lid) from being singular; elsewhere it changes nothing measurable.
+        diag *= 1.0 + PRESSURE_REGULARISATION
         compression = (n_star - ref.n0_density) / ref.n0_density
         if s.source_mode == "mixed":
             div = velocity_divergence(
-                r_star, u_star, nb.offset, nb.index, ref.re_density, ref.n0_density
+                r_star, u_star, nb.offset, nb.index, nb.period, ref.re_density, ref.n0_density
             )
             laplacian_p = (s.density / dt) * div - s.source_relaxation * (
                 s.density / dt**2
             ) * compression
         else:
             laplacian_p = -(s.density / dt**2) * compression
-        rhs = np.where(unknown.astype(bool), -laplacian_p, 0.0)
+        unknown_mask = unknown.astype(bool)
+        rhs = np.where(unknown_mask, -laplacian_p, 0.0)
+        self.closed = not np.any(active.astype(bool) & ~unknown_mask)
+        if self.closed and unknown_mask.any():
+            # No Dirichlet particle (a box full of fluid): p is fixed only up to a constant,
+            # so make the source consistent (zero mean) and fix the gauge after the solve.
+            rhs[unknown_mask] -= rhs[unknown_mask].mean()
         return PoissonSystem(nb.offset, nb.index, coeff, diag, unknown, rhs), surface, active
 
     def solve_pressure(self, particles: Particles, system: PoissonSystem) -> SolveResult:
         """Solve in place into ``particles.pressure`` (warm start: the previous pressure)."""
         result = self.solver.solve(system, particles.pressure)
-        if self.settings.clip_negative_pressure:
+        unknown = system.unknown.astype(bool)
+        if self.closed and unknown.any():
+            particles.pressure[unknown] -= particles.pressure[unknown].min()
+        elif self.settings.clip_negative_pressure:
             np.maximum(particles.pressure, 0.0, out=particles.pressure)
         return result
 
@@ -215,6 +342,7 @@ class SemiImplicitStep:
             particles.pressure,
             nb.offset,
             nb.index,
+            nb.period,
             is_fluid,
             active,
             self.ref.re_density,
@@ -225,6 +353,9 @@ class SemiImplicitStep:
         particles.velocity = u_star + du
         particles.position = r_star + dt * du
         particles.velocity[~is_fluid.astype(bool)] = 0.0
+        for k in np.flatnonzero(self.period > 0):
+            lo, length = self.box_lo[k], self.period[k]
+            particles.position[:, k] = lo + np.mod(particles.position[:, k] - lo, length)
 
 
 class _PhaseClock:

@@ -10,13 +10,17 @@ def stable_dt(
     dt_max: float,
     max_viscosity: float = 0.0,
     diffusion_number: float = 0.0,
+    gravity: float = 0.0,
 ) -> float:
-    """Δt = min(dt_max, C l0 / |u|max, D l0² / νmax) in seconds.
+    """Δt = min(dt_max, C l0 / |u|max, C √(l0 / |g|), D l0² / νmax) in seconds.
 
-    The diffusion limit (D ≈ 0.1, explicit viscous term) applies only when
-    ``diffusion_number`` > 0; an implicit viscous solve passes 0.
+    The force condition C √(l0/|g|) (as in SPH, Monaghan 1992) bounds the first steps
+    from rest, when |u|max = 0. The diffusion limit (D ≈ 0.1, explicit viscous term)
+    applies only when ``diffusion_number`` > 0; an implicit viscous solve passes 0.
     """
     dt = dt_max
+    if gravity > 0.0:
+        dt = min(dt, courant * (spacing / gravity) ** 0.5)
     if max_speed > 0.0:
         dt = min(dt, courant * spacing / max_speed)
     if diffusion_number > 0.0 and max_viscosity > 0.0:

@@ -13,17 +13,15 @@ class Newtonian:
 
     viscosity: float
     wall_viscosity: float
+    needs_shear_rate = False
 
     def kinematic_viscosity(
-        self, shear_rate: np.ndarray | None, pressure: np.ndarray, out: np.ndarray
-    ) -> np.ndarray:
-        """Apparent kinematic viscosity per particle (m²/s), written into ``out``."""
+        self,
+        shear_rate: np.ndarray | None,
+        pressure: np.ndarray,
+        is_fluid: np.ndarray,
+        out: np.ndarray,
+    ) -> int:
+        """ν per particle (m²/s) into ``out``; never capped."""
         out[:] = self.viscosity
-        return out
-
-    @property
-    def needs_shear_rate(self) -> bool:
-        return False
-
-    def max_viscosity(self) -> float:
-        return max(self.viscosity, self.wall_viscosity)
+        return 0
