@@ -90,6 +90,17 @@ def gravity_vector(s: Scenario, walls: WallSource) -> np.ndarray:
     return g
 
 
+def release_box(region) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box (m) of a release region."""
+    if region.kind == "cylinder":
+        c, r = np.asarray(region.center_m, dtype=float), region.radius_m
+        return (
+            np.array([c[0] - r, c[1] - r, region.base_m]),
+            np.array([c[0] + r, c[1] + r, region.base_m + region.height_m]),
+        )
+    return np.asarray(region.min_m, dtype=float), np.asarray(region.max_m, dtype=float)
+
+
 def build_geometry(s: Scenario) -> Geometry:
     """Lattice-filled release and wall particles, with the lattice reference values."""
     l0 = s.numerics.spacing_m
@@ -103,7 +114,7 @@ def build_geometry(s: Scenario) -> Geometry:
         )
     blocks = []
     for i, region in enumerate(s.release):
-        lo, hi = np.asarray(region.min_m), np.asarray(region.max_m)
+        lo, hi = release_box(region)
         inner_hi = tank.size
         if (
             np.any(lo < -1e-12)
@@ -111,13 +122,16 @@ def build_geometry(s: Scenario) -> Geometry:
             or (getattr(tank, "lid", False) and hi[-1] > inner_hi[-1] + 1e-12)
         ):
             raise ScenarioError(
-                f"release[{i}]: box {region.min_m}–{region.max_m} m is not inside the tank "
+                f"release[{i}]: {lo.tolist()}–{hi.tolist()} m is not inside the tank "
                 f"[0, {s.domain.size_m}] m (domain.size_m)"
             )
         pts = lattice_points(lo, hi, l0)
+        if region.kind == "cylinder":
+            centre = np.asarray(region.center_m)
+            pts = pts[np.linalg.norm(pts[:, :2] - centre, axis=1) < region.radius_m]
         if pts.shape[0] == 0:
             raise ScenarioError(
-                f"release[{i}]: the box {region.min_m}–{region.max_m} m holds no particle "
+                f"release[{i}]: {lo.tolist()}–{hi.tolist()} m holds no particle "
                 f"at numerics.spacing_m = {l0} m (the release is empty)"
             )
         blocks.append(pts)
@@ -134,7 +148,7 @@ def estimate(s: Scenario) -> dict:
     radius = max(s.numerics.re_density, s.re_laplacian) + s.numerics.neighbor_skin
     pairs = lattice_offsets(l0, s.dimension, radius * l0).shape[0]
     bytes_per_particle = 8 * (6 * s.dimension + 14) + pairs * (4 + 4)
-    height = max(r.max_m[-1] - r.min_m[-1] for r in s.release)
+    height = max(np.ptp(np.stack(release_box(r)), axis=0)[-1] for r in s.release)
     speed = max(np.sqrt(2 * abs(s.numerics.gravity_m_s2) * height), 1e-3)
     dt = min(s.numerics.max_dt_s, s.numerics.courant * l0 / speed)
     steps = int(np.ceil(s.numerics.end_time_s / dt))

@@ -78,6 +78,16 @@ class BoxRelease(Strict):
         return self
 
 
+class CylinderRelease(Strict):
+    """Fluid filling the lattice points inside a vertical cylinder (3D) standing on z = base."""
+
+    kind: Literal["cylinder"] = "cylinder"
+    center_m: list[float]
+    radius_m: Positive
+    height_m: Positive
+    base_m: float = 0.0
+
+
 class Numerics(Strict):
     """Discretisation and solver settings. Radii are multiples of the spacing l0."""
 
@@ -136,7 +146,9 @@ class Scenario(Strict):
     dimension: Literal[2, 3]
     material: Material = Material()
     domain: Annotated[Tank | ChannelDomain, Field(discriminator="kind")]
-    release: list[BoxRelease] = Field(min_length=1)
+    release: list[Annotated[BoxRelease | CylinderRelease, Field(discriminator="kind")]] = Field(
+        min_length=1
+    )
     numerics: Numerics
     output: Output = Output()
     limits: Limits = Limits()
