@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import run_json, snapshot
+from helpers import run_json, snapshot, table
 from nadare import runner
 from nadare.physics.rheology import Bingham, BinghamDilatant
 
@@ -134,3 +134,50 @@ def test_poiseuille_explicit_agrees_2d(tmp_path):
     error = np.linalg.norm(u_exp - exact) / np.linalg.norm(exact)
     assert error < 0.03, f"L2 relative error {error:.4f}"
     assert np.linalg.norm(np.sort(u_exp) - np.sort(u_imp)) / np.linalg.norm(u_imp) < 0.01
+
+
+SHEARED_LAYER = """
+name = "sheared-layer"
+dimension = 2
+[material]
+rheology = "{rheology}"
+cohesion_pa = 100.0
+friction_angle_deg = 0.0
+[domain]
+kind = "channel"
+size_m = [0.24, 0.4]
+periodic = ["x"]
+lid = true
+incline_deg = 90.0
+[[release]]
+kind = "box"
+min_m = [0.0, 0.0]
+max_m = [0.24, 0.4]
+[numerics]
+spacing_m = 0.02
+end_time_s = 0.3
+[output]
+snapshot_interval_s = 0.02
+figures = false
+"""
+
+
+def test_dilatant_branch_changes_the_flow_only_above_threshold(tmp_path):
+    """A snow layer (paper's parameters, φ = 0) between two walls, driven by gravity along
+    the channel: from rest the shear rate stays below γ̇0 = 5 1/s until t ≈ 0.05 s, and
+    'bingham' and 'bingham-dilatant' must agree exactly until then and differ after."""
+    runs = {}
+    for rheology in ("bingham", "bingham-dilatant"):
+        path = tmp_path / f"{rheology}.toml"
+        path.write_text(SHEARED_LAYER.format(rheology=rheology))
+        runs[rheology] = runner.run(path, tmp_path / rheology, quiet=True, progress=False)
+    a, b = (table(runs[r]) for r in ("bingham", "bingham-dilatant"))
+    below = np.flatnonzero(np.maximum.accumulate(np.nan_to_num(a["max_shear_rate"])) < 5.0)
+    assert a["t"][below[-1]] >= 0.04
+    np.testing.assert_array_equal(a["max_speed"][below], b["max_speed"][below])
+    _, fa = snapshot(runs["bingham"], 2)  # t = 0.04 s, all shear rates below γ̇0
+    _, fb = snapshot(runs["bingham-dilatant"], 2)
+    np.testing.assert_allclose(fa["velocity"], fb["velocity"], rtol=0, atol=1e-12)
+    assert a["max_shear_rate"][-1] > 20.0
+    # above γ̇0 the dilatant stress k γ̇² grows faster: the layer is slower
+    assert b["max_speed"][-1] < 0.6 * a["max_speed"][-1]

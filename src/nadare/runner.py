@@ -287,6 +287,11 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
             "unconverged_steps": tot.unconverged_steps,
         },
         "collisions": tot.collisions,
+        "viscous_solver": {
+            "mode": s.numerics.viscous,
+            "mean_iterations": tot.viscous_iterations / max(tot.steps, 1),
+        },
+        "viscosity_capped_particle_steps": tot.viscosity_capped,
         "interior_density_ratio": {
             "first": tot.density_ratio_first,
             "last": tot.density_ratio_last,

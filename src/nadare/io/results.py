@@ -40,6 +40,9 @@ TIMESERIES_COLUMNS = [
     "cg_residual",
     "surface",
     "density_ratio",
+    "max_shear_rate",
+    "viscosity_capped",
+    "viscous_iterations",
 ]
 
 

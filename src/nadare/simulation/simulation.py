@@ -220,6 +220,13 @@ class Simulation:
                 s.spacing,
             ),
             "max_pressure": float(p.pressure[p.kind == Kind.FLUID].max(initial=0.0)),
+            "max_shear_rate": (
+                float(st.last_shear_rate.max(initial=0.0))
+                if st.last_shear_rate is not None
+                else float("nan")
+            ),
+            "viscosity_capped": self.last_info.viscosity_capped,
+            "viscous_iterations": self.last_info.viscous_iterations,
             "cg_iterations": self.last_info.iterations,
             "cg_residual": self.last_info.residual,
             "surface": self.last_info.surface,

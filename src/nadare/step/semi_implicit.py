@@ -111,6 +111,7 @@ class SemiImplicitStep:
         self.last_surface: np.ndarray | None = None
         self.max_viscosity = 0.0
         self.closed = False
+        self.last_shear_rate: np.ndarray | None = None
 
     @property
     def diffusion_limited(self) -> bool:
@@ -182,6 +183,7 @@ class SemiImplicitStep:
                 self.ref.n0_density,
                 self.ref.dim == 3,
             )
+        self.last_shear_rate = gamma
         nu = np.empty(particles.n)
         capped = self.rheology.kinematic_viscosity(gamma, particles.pressure, is_fluid, nu)
         fluid = is_fluid.astype(bool)
