@@ -22,16 +22,28 @@ import sys
 import time
 from pathlib import Path
 
+SNOW = ['material.rheology="bingham-dilatant"', 'numerics.viscous="implicit"']
 CASES = {
-    # name: (scenario, spacing m, warm-up steps, timed steps)
-    "2d-7k": ("dambreak-2d", 0.0013, 20, 200),
-    "3d-100k": ("dambreak-3d", 0.0066, 3, 10),
+    # name: (scenario, spacing m, warm-up steps, timed steps, extra overrides)
+    "2d-7k": ("dambreak-2d", 0.0013, 20, 200, []),
+    "3d-100k": ("dambreak-3d", 0.0066, 3, 10, []),
+    "3d-100k-snow": ("dambreak-3d", 0.0066, 3, 10, SNOW),
 }
-QUICK = {"2d-7k": ("dambreak-2d", 0.0028575, 5, 50), "3d-100k": ("dambreak-3d", 0.02, 2, 5)}
+QUICK = {
+    "2d-7k": ("dambreak-2d", 0.0028575, 5, 50, []),
+    "3d-100k": ("dambreak-3d", 0.02, 2, 5, []),
+    "3d-100k-snow": ("dambreak-3d", 0.02, 2, 5, SNOW),
+}
 
 
 def measure(
-    scenario: str, spacing: float, warmup: int, steps: int, threads: int, solver: str
+    scenario: str,
+    spacing: float,
+    warmup: int,
+    steps: int,
+    threads: int,
+    solver: str,
+    extra: list[str],
 ) -> dict:
     """Run inside a child process: build the case, step it, report timings and memory."""
     import numba
@@ -44,14 +56,14 @@ def measure(
     from nadare.step.timestep import stable_dt
 
     numba.set_num_threads(threads)
-    tiny = resolve(load_scenario(scenario, ["numerics.spacing_m=0.02"]))
+    tiny = resolve(load_scenario(scenario, ["numerics.spacing_m=0.02", *extra]))
     tiny_particles = build_particles(tiny, build_geometry(tiny))
     build_step(tiny, build_geometry(tiny).reference).advance(tiny_particles, 1e-4)
     del tiny_particles  # all kernels are now loaded; what follows is the case's own memory
     s = resolve(
         load_scenario(
             scenario,
-            [f"numerics.spacing_m={spacing}", f'numerics.pressure_solver="{solver}"'],
+            [f"numerics.spacing_m={spacing}", f'numerics.pressure_solver="{solver}"', *extra],
         )
     )
     geo = build_geometry(s)
@@ -60,6 +72,7 @@ def measure(
     stepper = build_step(s, geo.reference)
     totals: dict[str, float] = {}
     iterations = []
+    viscous_iterations = []
     wall = 0.0
     for k in range(warmup + steps):
         dt = stable_dt(max_speed(particles), spacing, s.numerics.courant, s.numerics.max_dt_s)
@@ -68,6 +81,7 @@ def measure(
         if k >= warmup:
             wall += time.perf_counter() - t0
             iterations.append(info.iterations)
+            viscous_iterations.append(info.viscous_iterations)
             for key, v in info.timings.items():
                 totals[key] = totals.get(key, 0.0) + v
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -78,6 +92,8 @@ def measure(
         "spacing_m": spacing,
         "threads": threads,
         "solver": solver,
+        "overrides": extra,
+        "mean_viscous_iterations": float(np.mean(viscous_iterations)),
         "particles": n,
         "fluid": particles.count(Kind.FLUID),
         "steps": steps,
@@ -98,17 +114,19 @@ def main() -> None:
     ap.add_argument("--case", action="append", choices=sorted(CASES))
     ap.add_argument("--threads", type=int, action="append")
     ap.add_argument("--solver", action="append", choices=["cg", "amg"])
-    ap.add_argument("--child", nargs=6, help=argparse.SUPPRESS)
+    ap.add_argument("--child", nargs=7, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        scen, spacing, warm, steps, threads, solver = args.child
-        row = measure(scen, float(spacing), int(warm), int(steps), int(threads), solver)
+        scen, spacing, warm, steps, threads, solver, extra = args.child
+        row = measure(
+            scen, float(spacing), int(warm), int(steps), int(threads), solver, json.loads(extra)
+        )
         print(json.dumps(row))
         return
     cases = QUICK if args.quick else CASES
     rows = []
     for name in args.case or sorted(cases):
-        scen, spacing, warm, steps = cases[name]
+        scen, spacing, warm, steps, extra = cases[name]
         for threads, solver in [
             (t, v) for v in args.solver or ["cg"] for t in args.threads or [1, 2]
         ]:
@@ -123,6 +141,7 @@ def main() -> None:
                     str(steps),
                     str(threads),
                     solver,
+                    json.dumps(extra),
                 ],
                 capture_output=True,
                 text=True,
@@ -150,7 +169,7 @@ def main() -> None:
     }
     outdir = Path(__file__).parent / "out"
     outdir.mkdir(exist_ok=True)
-    tag = "_".join(args.solver or ["cg"])
+    tag = "_".join([*(args.solver or ["cg"]), *(args.case or [])])
     (outdir / f"bench_step_{tag}.json").write_text(
         json.dumps({"machine": machine, "rows": rows}, indent=2)
     )
