@@ -136,6 +136,15 @@ def test_poiseuille_explicit_agrees_2d(tmp_path):
     assert np.linalg.norm(np.sort(u_exp) - np.sort(u_imp)) / np.linalg.norm(u_imp) < 0.01
 
 
+def test_poiseuille_explicit_agrees_3d(tmp_path):
+    # 3D at l0 = H/10 to keep the explicit run (Δt = 2.5e-6 s, 1,000 steps) affordable:
+    # explicit and implicit must give the same profile at the same resolution.
+    u_imp, exact, _ = poiseuille(tmp_path / "a", 3, 0.005, "implicit", 0.1)
+    u_exp, _, info = poiseuille(tmp_path / "b", 3, 0.005, "explicit", 0.0025)
+    assert info["steps"] >= 1000
+    assert np.linalg.norm(np.sort(u_exp) - np.sort(u_imp)) / np.linalg.norm(u_imp) < 0.01
+
+
 SHEARED_LAYER = """
 name = "sheared-layer"
 dimension = 2

@@ -109,7 +109,7 @@ class SemiImplicitStep:
         self.neighbors: NeighborList | None = None
         self.last_number_density: np.ndarray | None = None
         self.last_surface: np.ndarray | None = None
-        self.max_viscosity = 0.0
+        self.max_viscosity = rheology.viscosity_at_rest()
         self.closed = False
         self.last_shear_rate: np.ndarray | None = None
 

@@ -25,3 +25,7 @@ class Newtonian:
         """ν per particle (m²/s) into ``out``; never capped."""
         out[:] = self.viscosity
         return 0
+
+    def viscosity_at_rest(self) -> float:
+        """Largest ν (m²/s) of fluid or wall before any flow (for the first Δt)."""
+        return max(self.viscosity, self.wall_viscosity)
