@@ -108,6 +108,16 @@ def mirror_factor(depth_j, distance_i, beta_max):
     return 1.0 + min(depth_j / distance_i, beta_max)
 
 
+@njit(cache=True, inline="always")
+def pair_viscosity(nu, i, j, is_fluid, nu_wall, depth, wall_dist, beta_max):
+    """ν_ij (m²/s) of the Laplacian's pair: the harmonic mean 2ν_iν_j/(ν_i+ν_j) for two
+    fluid particles, ν_wall (1 + β) for a wall particle at rest (no-slip mirror)."""
+    if is_fluid[j]:
+        s = nu[i] + nu[j]
+        return 2.0 * nu[i] * nu[j] / s if s > 0.0 else 0.0
+    return nu_wall * mirror_factor(depth[j], wall_dist[i], beta_max)
+
+
 @njit(parallel=True, cache=True)
 def viscous_acceleration(
     position,
@@ -147,14 +157,15 @@ def viscous_acceleration(
             r = _distance(position, i, j, period)
             if r >= re:
                 continue
+            w = (
+                coef
+                * weight(r, re)
+                * pair_viscosity(nu, i, j, is_fluid, nu_wall, depth, wall_dist, beta_max)
+            )
             if is_fluid[j]:
-                s = nu[i] + nu[j]
-                nij = 2.0 * nu[i] * nu[j] / s if s > 0.0 else 0.0
-                w = coef * nij * weight(r, re)
                 for k in range(dim):
                     out[i, k] += w * (velocity[j, k] - velocity[i, k])
             else:
-                w = coef * nu_wall * weight(r, re) * mirror_factor(depth[j], wall_dist[i], beta_max)
                 for k in range(dim):
                     out[i, k] -= w * velocity[i, k]
 

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from nadare.operators.kernel import weight
-from nadare.operators.mps import _distance, mirror_factor
+from nadare.operators.mps import _distance, pair_viscosity
 
 
 @njit(parallel=True, cache=True)
@@ -56,19 +56,14 @@ def assemble_viscous(
             r = _distance(position, i, j, period)
             if r >= re:
                 continue
+            v = (
+                dt
+                * c
+                * weight(r, re)
+                * pair_viscosity(nu, i, j, is_fluid, nu_wall, depth, wall_dist, beta_max)
+            )
             if is_fluid[j]:
-                s = nu[i] + nu[j]
-                nij = 2.0 * nu[i] * nu[j] / s if s > 0.0 else 0.0
-                v = dt * c * nij * weight(r, re)
                 coeff[a] = v
-            else:
-                v = (
-                    dt
-                    * c
-                    * nu_wall
-                    * weight(r, re)
-                    * mirror_factor(depth[j], wall_dist[i], beta_max)
-                )
             d += v
         diag[i] = d
 
