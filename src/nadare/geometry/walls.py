@@ -59,15 +59,14 @@ class BoxTank:
         lo = -np.full(self.size.size, thick)
         hi = self.size + thick
         hi[-1] = self.size[-1]
-        pts = lattice_points(lo, hi, spacing)
-        outside = np.maximum(np.maximum(-pts, pts - self.size), 0.0)
-        outside[:, -1] = np.maximum(-pts[:, -1], 0.0)
-        depth = outside.max(axis=1)
-        keep = depth > 0.0
-        pts, depth = pts[keep], depth[keep]
-        layer = np.rint(depth / spacing + 0.5).astype(int)
-        kind = np.where(layer <= wall_layers, Kind.WALL, Kind.DUMMY).astype(np.int8)
-        return pts, kind, depth
+        return _wall_layers(
+            lattice_points(lo, hi, spacing),
+            self.size,
+            spacing,
+            wall_layers,
+            open_top=True,
+            periodic=(),
+        )
 
 
 @dataclass
@@ -107,13 +106,35 @@ class Channel:
             lo[k], hi[k] = 0.0, self.size[k]
         if not self.lid:
             hi[-1] = self.size[-1]
-        pts = lattice_points(lo, hi, spacing)
-        outside = np.maximum(np.maximum(-pts, pts - self.size), 0.0)
-        for k in self.periodic:
-            outside[:, k] = 0.0
-        depth = outside.max(axis=1)
-        keep = depth > 0.0
-        pts, depth = pts[keep], depth[keep]
-        layer = np.rint(depth / spacing + 0.5).astype(int)
-        kind = np.where(layer <= wall_layers, Kind.WALL, Kind.DUMMY).astype(np.int8)
-        return pts, kind, depth
+        return _wall_layers(
+            lattice_points(lo, hi, spacing),
+            self.size,
+            spacing,
+            wall_layers,
+            open_top=not self.lid,
+            periodic=self.periodic,
+        )
+
+
+def _wall_layers(
+    pts: np.ndarray,
+    size: np.ndarray,
+    spacing: float,
+    wall_layers: int,
+    open_top: bool,
+    periodic: tuple[int, ...],
+):
+    """Keep the lattice points outside the box [0, size]; the first ``wall_layers`` layers
+    are WALL, the rest DUMMY. Depth behind the face: the largest excess over the box on
+    any axis (periodic axes and an open top do not count)."""
+    outside = np.maximum(np.maximum(-pts, pts - size), 0.0)
+    if open_top:
+        outside[:, -1] = np.maximum(-pts[:, -1], 0.0)
+    for k in periodic:
+        outside[:, k] = 0.0
+    depth = outside.max(axis=1)
+    keep = depth > 0.0
+    pts, depth = pts[keep], depth[keep]
+    layer = np.rint(depth / spacing + 0.5).astype(int)
+    kind = np.where(layer <= wall_layers, Kind.WALL, Kind.DUMMY).astype(np.int8)
+    return pts, kind, depth
