@@ -161,6 +161,12 @@ class Scenario(Strict):
                 f"domain.size_m has {len(self.domain.size_m)} values; dimension = {d} needs {d}"
             )
         for i, r in enumerate(self.release):
+            if r.kind == "cylinder":
+                if d != 3 or len(r.center_m) != 2:
+                    raise ValueError(
+                        f"release[{i}]: a cylinder needs dimension = 3 and center_m = [x, y]"
+                    )
+                continue
             if len(r.min_m) != d:
                 raise ValueError(
                     f"release[{i}].min_m has {len(r.min_m)} values; dimension = {d} needs {d}"

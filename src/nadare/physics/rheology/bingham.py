@@ -96,6 +96,13 @@ class Bingham:
     needs_shear_rate = True
     dilatant = False
 
+    def viscosity_at_rest(self) -> float:
+        """Largest ν (m²/s) at rest with p = 0: (η + m c)/ρ or ν_wall (for the first Δt)."""
+        unyielded = self.plastic_viscosity + self.regularisation * self.cohesion
+        if self.max_viscosity:
+            unyielded = min(unyielded, self.max_viscosity)
+        return max(unyielded / self.density, self.wall_viscosity)
+
     def kinematic_viscosity(
         self, shear_rate: np.ndarray, pressure: np.ndarray, is_fluid: np.ndarray, out: np.ndarray
     ) -> int:
