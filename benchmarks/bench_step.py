@@ -58,7 +58,7 @@ def measure(
     numba.set_num_threads(threads)
     tiny = resolve(load_scenario(scenario, ["numerics.spacing_m=0.02", *extra]))
     tiny_particles = build_particles(tiny, build_geometry(tiny))
-    build_step(tiny, build_geometry(tiny).reference).advance(tiny_particles, 1e-4)
+    build_step(tiny, build_geometry(tiny)).advance(tiny_particles, 1e-4)
     del tiny_particles  # all kernels are now loaded; what follows is the case's own memory
     s = resolve(
         load_scenario(
@@ -69,7 +69,7 @@ def measure(
     geo = build_geometry(s)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     particles = build_particles(s, geo)
-    stepper = build_step(s, geo.reference)
+    stepper = build_step(s, geo)
     totals: dict[str, float] = {}
     iterations = []
     viscous_iterations = []

@@ -190,16 +190,17 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
         numba.set_num_threads(int(threads))
     handler = _setup_logging(results, quiet)
     try:
-        stepper = build_step(s, geo.reference)
+        stepper = build_step(s, geo)
         resume_time = None if meta is None else float(meta["time"])
+        snapshots = SnapshotWriter(
+            results,
+            s.output.snapshot_interval_s,
+            _figure_callback(s.numerics.spacing_m, s.name) if s.output.figures else None,
+            resume_time,
+        )
         writers = [
             TimeseriesWriter(results, s.output.timeseries_interval_s, append=meta is not None),
-            SnapshotWriter(
-                results,
-                s.output.snapshot_interval_s,
-                _figure_callback(s.numerics.spacing_m, s.name) if s.output.figures else None,
-                resume_time,
-            ),
+            snapshots,
             CheckpointWriter(results, s.output.checkpoint_interval_s, _meta),
         ]
         bar = _Progress(s.numerics.end_time_s, resume_time or 0.0, progress and not quiet)
@@ -229,7 +230,6 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
         results.write_json("run.json", _summary(s, sim, threads, started))
         status = sim.run(max_steps=max_steps)
         if status == "completed":
-            snapshots = writers[1]
             if not snapshots.entries or snapshots.entries[-1][0] < sim.time - 1e-12:
                 snapshots.write(sim, sim.row())
             write_checkpoint(results.file("checkpoint.h5"), sim.particles, _meta(sim))

@@ -36,9 +36,6 @@ class NeighborList:
     def pairs(self) -> int:
         return int(self.index.shape[0])
 
-    def nbytes(self) -> int:
-        return int(self.offset.nbytes + self.index.nbytes)
-
 
 @njit(cache=True)
 def _grid(position, radius, box_lo, period):

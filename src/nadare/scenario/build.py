@@ -208,14 +208,13 @@ def build_rheology(s: Scenario):
     )
 
 
-def build_step(s: Scenario, ref: ReferenceValues) -> SemiImplicitStep:
-    s = resolve(s)
-    num, mat = s.numerics, s.material
-    walls = build_walls(s)
-    gravity = gravity_vector(s, walls)
-    period = getattr(walls, "period", np.zeros(s.dimension))
+def build_step(s: Scenario, geo: Geometry) -> SemiImplicitStep:
+    """The step for a resolved scenario ``s`` on its geometry ``geo``."""
+    num = s.numerics
+    gravity = gravity_vector(s, geo.walls)
+    period = getattr(geo.walls, "period", np.zeros(s.dimension))
     settings = StepSettings(
-        density=mat.density_kg_m3,
+        density=s.material.density_kg_m3,
         gravity=gravity,
         surface_beta=num.surface_beta,
         surface_count_beta=num.surface_count_beta,
@@ -234,4 +233,4 @@ def build_step(s: Scenario, ref: ReferenceValues) -> SemiImplicitStep:
     rheology = build_rheology(s)
     solver = make_solver(num.pressure_solver, num.pressure_tolerance, num.pressure_max_iterations)
     collision = Collision(num.collision_distance * num.spacing_m, num.collision_restitution)
-    return SemiImplicitStep(ref, settings, rheology, solver, collision)
+    return SemiImplicitStep(geo.reference, settings, rheology, solver, collision)

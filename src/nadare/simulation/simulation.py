@@ -128,13 +128,14 @@ class Simulation:
         self.reason = ""
         self.failure: SimulationFailed | None = None
         self.wall_time = 0.0
+        self.speed = diag.max_speed(particles)  # max |u| of fluid (m/s), once per step
 
     # -- time step ---------------------------------------------------------------------
     def choose_dt(self) -> float:
         s = self.settings
         st = self.stepper
         dt = stable_dt(
-            diag.max_speed(self.particles),
+            self.speed,
             s.spacing,
             s.courant,
             s.max_dt,
@@ -148,7 +149,7 @@ class Simulation:
         if dt < s.min_dt and s.end_time - self.time > s.min_dt:
             raise SimulationFailed(
                 f"time step {dt:.3g} s fell below numerics.min_dt_s = {s.min_dt:.3g} s "
-                f"(max speed {diag.max_speed(self.particles):.3g} m/s)",
+                f"(max speed {self.speed:.3g} m/s)",
                 self.step,
                 self.time,
             )
@@ -180,7 +181,7 @@ class Simulation:
                 self.step,
                 self.time,
             )
-        speed = diag.max_speed(p)
+        speed = self.speed = diag.max_speed(p)
         if speed > s.fail_speed:
             raise SimulationFailed(
                 f"max speed {speed:.3g} m/s exceeds numerics.fail_speed_m_s = "
@@ -209,7 +210,7 @@ class Simulation:
             "step": self.step,
             "dt": self.dt,
             "fluid": p.count(Kind.FLUID),
-            "max_speed": diag.max_speed(p),
+            "max_speed": self.speed,
             "kinetic_energy": diag.kinetic_energy(p, s.particle_mass),
             "front": diag.front_position(
                 p,
@@ -233,9 +234,9 @@ class Simulation:
             "density_ratio": ratio,
         }
 
-    def fire_writers(self, row: dict[str, float], force: bool = False) -> None:
+    def fire_writers(self, row: dict[str, float]) -> None:
         for w in self.writers:
-            if force or w.schedule.due(self.time):
+            if w.schedule.due(self.time):
                 w.write(self, row)
                 w.schedule.fired(self.time)
 
