@@ -13,6 +13,7 @@ import numpy as np
 
 from nadare import __version__
 from nadare.analysis.figures import plot_particles, plot_timeseries
+from nadare.geometry.terrain_walls import TerrainBoundary
 from nadare.io.checkpoint import read_checkpoint, write_checkpoint
 from nadare.io.results import (
     CheckpointWriter,
@@ -21,6 +22,7 @@ from nadare.io.results import (
     TimeseriesWriter,
 )
 from nadare.io.tables import truncate_after_step
+from nadare.io.terrain_outputs import PATH_COLUMNS, TerrainWriter
 from nadare.scenario.build import build_geometry, build_particles, build_step, resolve
 from nadare.scenario.load import ScenarioError, load_scenario, resolved_toml, scenario_hash
 from nadare.scenario.schema import Scenario
@@ -198,14 +200,35 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
             _figure_callback(s.numerics.spacing_m, s.name) if s.output.figures else None,
             resume_time,
         )
+        terrain = None
+        if geo.terrain is not None:
+            terrain = TerrainWriter(
+                results,
+                geo.terrain,
+                s,
+                s.output.timeseries_interval_s,
+                append=meta is not None,
+            )
         writers = [
-            TimeseriesWriter(results, s.output.timeseries_interval_s, append=meta is not None),
+            TimeseriesWriter(
+                results,
+                s.output.timeseries_interval_s,
+                append=meta is not None,
+                extra_columns=PATH_COLUMNS if terrain is not None else None,
+            ),
             snapshots,
             CheckpointWriter(results, s.output.checkpoint_interval_s, _meta),
         ]
+        if terrain is not None:
+            writers.insert(0, terrain)
         bar = _Progress(s.numerics.end_time_s, resume_time or 0.0, progress and not quiet)
-        sim = Simulation(particles, stepper, _run_settings(s, geo), writers, bar)
+        boundaries = []
+        if geo.terrain is not None:
+            boundaries.append(TerrainBoundary(geo.terrain.walls, s.numerics.spacing_m))
+        sim = Simulation(particles, stepper, _run_settings(s, geo), writers, bar, boundaries)
         sim.results = results
+        if terrain is not None:
+            sim.row_extras.append(terrain.path_row)
         started = datetime.now(UTC).isoformat(timespec="seconds")
         if meta is not None:
             sim.time, sim.step = float(meta["time"]), int(meta["step"])
@@ -233,6 +256,8 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
             if not snapshots.entries or snapshots.entries[-1][0] < sim.time - 1e-12:
                 snapshots.write(sim, sim.row())
             write_checkpoint(results.file("checkpoint.h5"), sim.particles, _meta(sim))
+        if terrain is not None:
+            sim.terrain_summary = terrain.finish(sim)
         sim.close()
         bar.close()
         results.write_json("run.json", _summary(s, sim, threads, started))
@@ -300,6 +325,8 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
             "max": tot.density_ratio_max,
         },
     }
+    if getattr(sim, "terrain_summary", None) is not None:
+        data["terrain"] = sim.terrain_summary
     if sim.failure is not None:
         data["failure"] = {
             "step": sim.failure.step,

@@ -97,9 +97,16 @@ def _json_default(obj):
 
 
 class TimeseriesWriter:
-    def __init__(self, results: ResultsDirectory, interval: float, append: bool) -> None:
+    def __init__(
+        self,
+        results: ResultsDirectory,
+        interval: float,
+        append: bool,
+        extra_columns: list[str] | None = None,
+    ) -> None:
         self.schedule = TimeInterval(interval, exact=False)
-        self.table = CsvTable(results.file("timeseries.csv"), TIMESERIES_COLUMNS, append)
+        columns = TIMESERIES_COLUMNS + list(extra_columns or [])
+        self.table = CsvTable(results.file("timeseries.csv"), columns, append)
 
     def write(self, sim, row: dict[str, float]) -> None:
         self.table.write(row)

@@ -265,3 +265,81 @@ def shear_rate(position, velocity, offset, index, period, is_fluid, re, n0, devi
                 s += e * e
         out[i] = np.sqrt(0.5 * s)
     return out
+
+
+@njit(parallel=True, cache=True)
+def structure_forces(
+    position,
+    velocity,
+    pressure,
+    offset,
+    index,
+    period,
+    is_fluid,
+    in_pressure,
+    structure,
+    n_structures,
+    nu,
+    nu_wall,
+    depth,
+    wall_dist,
+    beta_max,
+    re_density,
+    n0_density,
+    re_laplacian,
+    n0_laplacian,
+    lam,
+    volume,
+    density,
+):
+    """Force (N) of the flow on each structure: (n_structures, 2, dim), [:, 0] pressure,
+    [:, 1] viscous part.
+
+    The reaction of the pair terms by which the structure's particles act on each fluid
+    particle i in the pressure gradient (eq 11, with p̂_i as in :func:`pressure_gradient`)
+    and in the viscous Laplacian (eq 12, no-slip mirror): F = −Σ_i m_i a_i(from j ∈ s),
+    m_i = ρ V (V = l0^d).
+    """
+    n, dim = position.shape
+    part = np.zeros((n, n_structures, 2, dim))
+    cg = dim / n0_density
+    cv = 2.0 * dim / (lam * n0_laplacian)
+    for i in prange(n):
+        if not is_fluid[i]:
+            continue
+        touches = False
+        for a in range(offset[i], offset[i + 1]):
+            if structure[index[a]] >= 0:
+                touches = True
+                break
+        if not touches:
+            continue
+        pmin = pressure[i]
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            if (
+                in_pressure[j]
+                and pressure[j] < pmin
+                and _distance(position, i, j, period) < re_density
+            ):
+                pmin = pressure[j]
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            s = structure[j]
+            if s < 0:
+                continue
+            r = _distance(position, i, j, period)
+            if in_pressure[j] and r < re_density:
+                f = volume * cg * (pressure[j] - pmin) / (r * r) * weight(r, re_density)
+                for k in range(dim):
+                    part[i, s, 0, k] += f * _delta(position, i, j, k, period)
+            if r < re_laplacian:
+                w = (
+                    cv
+                    * weight(r, re_laplacian)
+                    * nu_wall
+                    * mirror_factor(depth[j], wall_dist[i], beta_max)
+                )
+                for k in range(dim):
+                    part[i, s, 1, k] += density * volume * w * velocity[i, k]
+    return part.sum(axis=0)

@@ -18,6 +18,7 @@ from nadare.physics.collision import Collision
 from nadare.physics.rheology import RHEOLOGIES
 from nadare.scenario.load import ScenarioError
 from nadare.scenario.schema import Scenario
+from nadare.scenario.terrain import TerrainGeometry, build_terrain
 from nadare.state import Kind, Particles
 from nadare.step.semi_implicit import SemiImplicitStep, StepSettings
 
@@ -38,15 +39,34 @@ def resolve(scenario: Scenario) -> Scenario:
     if s.material.wall_viscosity_m2_s is None:
         s.material.wall_viscosity_m2_s = PAPER_WALL_VISCOSITY if snow else s.material.viscosity_m2_s
     if s.numerics.fail_speed_m_s is None:
-        drop = max(s.domain.size_m[-1], s.numerics.spacing_m)
+        drop = max(_domain_drop(s), s.numerics.spacing_m)
         s.numerics.fail_speed_m_s = float(10.0 * np.sqrt(2 * abs(s.numerics.gravity_m_s2) * drop))
     if s.output.checkpoint_interval_s is None:
         s.output.checkpoint_interval_s = s.numerics.end_time_s / 4.0
     return s
 
 
+def _domain_drop(s: Scenario) -> float:
+    """Largest height difference of the domain (m), for the blow-up speed."""
+    if s.domain.kind != "terrain":
+        return s.domain.size_m[-1]
+    surf = s.domain.surface
+    if surf.kind == "plane":
+        return surf.length_m * np.tan(np.radians(surf.slope_deg))
+    if surf.kind in ("plane-runout", "gully"):
+        return surf.slope_length_m * np.tan(np.radians(surf.slope_deg)) + getattr(
+            surf, "bank_height_m", 0.0
+        )
+    if surf.kind == "parabola":
+        return surf.drop_m
+    return 3000.0  # a DEM: a mountain's height
+
+
 @dataclass
 class Geometry:
+    """Fluid and static wall particles of a run; for terrain runs ``terrain`` holds the
+    surface, structures and gates, and the terrain walls are added near the flow."""
+
     walls: WallSource
     fluid: np.ndarray
     wall: np.ndarray
@@ -54,6 +74,8 @@ class Geometry:
     wall_depth: np.ndarray
     reference: ReferenceValues
     layers: int
+    wall_structure: np.ndarray | None = None
+    terrain: TerrainGeometry | None = None
 
 
 AXES = {"x": 0, "y": 1}
@@ -105,13 +127,27 @@ def build_geometry(s: Scenario) -> Geometry:
     """Lattice-filled release and wall particles, with the lattice reference values."""
     l0 = s.numerics.spacing_m
     ref = reference_values(l0, s.dimension, s.numerics.re_density * l0, s.re_laplacian * l0)
-    tank = build_walls(s)
     layers = wall_layer_count(l0, ref.re_density, ref.re_laplacian)
     if s.numerics.wall_layers > layers:
         raise ScenarioError(
             f"numerics.wall_layers = {s.numerics.wall_layers} exceeds the "
             f"{layers} wall+dummy layers the radii need"
         )
+    if s.domain.kind == "terrain":
+        radius = max(s.numerics.re_density, s.re_laplacian) + s.numerics.neighbor_skin
+        terrain = build_terrain(s, layers, (radius + 2.0) * l0)
+        return Geometry(
+            terrain,
+            terrain.fluid,
+            terrain.static,
+            terrain.static_kind,
+            terrain.static_depth,
+            ref,
+            layers,
+            terrain.static_structure,
+            terrain,
+        )
+    tank = build_walls(s)
     blocks = []
     for i, region in enumerate(s.release):
         lo, hi = release_box(region)
@@ -172,6 +208,9 @@ COST_US_PER_PARTICLE_STEP = {2: 4.0, 3: 5.5}
 
 def build_particles(s: Scenario, geo: Geometry) -> Particles:
     n = geo.fluid.shape[0] + geo.wall.shape[0]
+    if geo.terrain is not None:
+        walls = geo.terrain.walls
+        n += walls.particles_of(walls.needed(geo.fluid)).id.size
     if n > s.limits.max_particles:
         raise ScenarioError(
             f"{n} particles exceed limits.max_particles = {s.limits.max_particles}; "
@@ -182,6 +221,11 @@ def build_particles(s: Scenario, geo: Geometry) -> Particles:
     kind = np.concatenate([np.full(geo.fluid.shape[0], Kind.FLUID, np.int8), geo.wall_kind])
     particles = Particles.from_arrays(position, kind)
     particles.extra["wall_depth"] = np.concatenate([np.zeros(geo.fluid.shape[0]), geo.wall_depth])
+    if geo.terrain is not None:
+        particles.extra["structure"] = np.concatenate(
+            [np.full(geo.fluid.shape[0], -1, np.int32), geo.wall_structure.astype(np.int32)]
+        )
+        geo.terrain.walls.update(particles)
     return particles
 
 
@@ -213,6 +257,16 @@ def build_step(s: Scenario, geo: Geometry) -> SemiImplicitStep:
     num = s.numerics
     gravity = gravity_vector(s, geo.walls)
     period = getattr(geo.walls, "period", np.zeros(s.dimension))
+    if geo.terrain is not None:
+        period = np.zeros(s.dimension)
+        if "y" in s.domain.periodic:
+            width = geo.terrain.surface.extent()[3]
+            if abs(width / s.numerics.spacing_m - round(width / s.numerics.spacing_m)) > 1e-6:
+                raise ScenarioError(
+                    f"domain.surface.width_m = {width} m is periodic but not a whole multiple "
+                    f"of numerics.spacing_m = {s.numerics.spacing_m} m"
+                )
+            period[1] = width
     settings = StepSettings(
         density=s.material.density_kg_m3,
         gravity=gravity,

@@ -61,6 +61,83 @@ class ChannelDomain(Strict):
     incline_deg: Annotated[float, Field(ge=0, le=90)] = 0.0
 
 
+class PlaneSurface(Strict):
+    """An inclined plane falling along +x (SPEC §7 film flow): h = tanθ (length − x)."""
+
+    kind: Literal["plane"] = "plane"
+    slope_deg: Annotated[float, Field(ge=0, lt=80)]
+    length_m: Positive
+    width_m: NonNegative = 0.0
+
+
+class RunoutSurface(Strict):
+    """A slope of slope_deg over slope_length_m (horizontal, from x = 0 to the foot), a
+    circular transition of transition_radius_m, then a flat runout of runout_length_m."""
+
+    kind: Literal["plane-runout"] = "plane-runout"
+    slope_deg: Annotated[float, Field(gt=0, lt=80)]
+    slope_length_m: Positive
+    runout_length_m: Positive
+    transition_radius_m: NonNegative = 0.0
+    width_m: NonNegative = 0.0
+
+
+class GullySurface(RunoutSurface):
+    """A plane-runout profile with a parabolic cross-section centred on y = width_m/2:
+    bank_height_m higher at y = width_m/2 ± channel_width_m/2."""
+
+    kind: Literal["gully"] = "gully"  # type: ignore[assignment]
+    channel_width_m: Positive
+    bank_height_m: NonNegative
+
+
+class ParabolaSurface(Strict):
+    """h = drop_m (1 − x/length_m)² for x < length_m, then flat for runout_length_m."""
+
+    kind: Literal["parabola"] = "parabola"
+    drop_m: Positive
+    length_m: Positive
+    runout_length_m: NonNegative = 0.0
+    width_m: NonNegative = 0.0
+
+
+class DemSurface(Strict):
+    """A GeoTIFF or ESRI ASCII grid DEM (path relative to the scenario file); CRS from the
+    file or its .prj; crop_m = [xmin, ymin, xmax, ymax] in the DEM's CRS."""
+
+    kind: Literal["dem"] = "dem"
+    path: str
+    crop_m: list[float] | None = None
+
+    @model_validator(mode="after")
+    def _crop(self) -> DemSurface:
+        if self.crop_m is not None and (
+            len(self.crop_m) != 4
+            or self.crop_m[2] <= self.crop_m[0]
+            or self.crop_m[3] <= self.crop_m[1]
+        ):
+            raise ValueError(
+                "crop_m must be [xmin, ymin, xmax, ymax] with xmax > xmin, ymax > ymin"
+            )
+        return self
+
+
+Surfaces = Annotated[
+    PlaneSurface | RunoutSurface | GullySurface | ParabolaSurface | DemSurface,
+    Field(discriminator="kind"),
+]
+
+
+class TerrainDomain(Strict):
+    """Flow over a terrain surface (analytic or DEM). Terrain walls are made only near the
+    flow, in tiles of tile_cells × tile_cells lattice columns (docs/terrain.md)."""
+
+    kind: Literal["terrain"] = "terrain"
+    surface: Surfaces
+    periodic: list[Literal["y"]] = []
+    tile_cells: Annotated[int, Field(ge=2, le=64)] = 8
+
+
 class BoxRelease(Strict):
     """Fluid filling the lattice points inside [min_m, max_m)."""
 
@@ -86,6 +163,95 @@ class CylinderRelease(Strict):
     radius_m: Positive
     height_m: Positive
     base_m: float = 0.0
+
+
+class LayerRelease(Strict):
+    """A layer of thickness_m (normal to the slope) resting on the terrain: over the
+    x_m = [a, b] interval (2D, and 3D with y_m), over a polygon (coordinates_m, 3D), or
+    over the polygons of a shapefile / GeoJSON ``file`` with a thickness attribute
+    (AvaFrame convention; thickness_m is then the default for features without one)."""
+
+    kind: Literal["layer"] = "layer"
+    thickness_m: Positive | None = None
+    x_m: list[float] | None = None
+    y_m: list[float] | None = None
+    coordinates_m: list[list[float]] | None = None
+    file: str | None = None
+    thickness_attribute: str = "thickness"
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> LayerRelease:
+        given = [k for k in ("x_m", "coordinates_m", "file") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of x_m, coordinates_m or file")
+        if self.file is None and self.thickness_m is None:
+            raise ValueError("thickness_m is needed without a file")
+        return self
+
+
+class PileStructure(Strict):
+    """A row of piles (SPEC §5): either start_m/end_m (plan) or center_m + direction_deg +
+    count; width_m (square side or diameter), height_m above the terrain, and exactly one
+    of gap_m or porosity (= gap / (gap + width))."""
+
+    kind: Literal["piles"] = "piles"
+    name: str
+    width_m: Positive
+    height_m: Positive
+    shape: Literal["square", "round"] = "square"
+    start_m: list[float] | None = None
+    end_m: list[float] | None = None
+    center_m: list[float] | None = None
+    direction_deg: float = 90.0
+    count: Annotated[int, Field(ge=1)] | None = None
+    gap_m: NonNegative | None = None
+    porosity: Annotated[float, Field(ge=0, lt=1)] | None = None
+
+
+class DamStructure(Strict):
+    """A dam or mound along a crest line: crest_m = [[x, y(, z)], …] inline (z absolute)
+    or a PolyLineZ ``file`` (AvaFrame convention: z = crest elevation); without z the crest
+    stands height_m above the terrain. Faces slope at slope_deg from horizontal."""
+
+    kind: Literal["dam"] = "dam"
+    name: str
+    crest_m: list[list[float]] | None = None
+    file: str | None = None
+    height_m: Positive | None = None
+    slope_deg: Annotated[float, Field(gt=0, lt=90)] = 60.0
+
+
+class WallStructure(Strict):
+    """A vertical wall of height_m standing on the terrain along line_m (guide-channel side
+    wall); the wall's body lies on ``side`` of the line's direction."""
+
+    kind: Literal["wall"] = "wall"
+    name: str
+    line_m: list[list[float]]
+    height_m: Positive
+    side: Literal["left", "right"] = "left"
+
+
+Structures = Annotated[PileStructure | DamStructure | WallStructure, Field(discriminator="kind")]
+
+
+class Gate(Strict):
+    """A counting line: line_m = [[x, y], [x, y]] in plan (3D; downstream = right of the
+    direction) or x_m (2D: a vertical line, downstream = +x)."""
+
+    name: str
+    line_m: list[list[float]] | None = None
+    x_m: float | None = None
+
+
+class Erodible(Strict):
+    """Snow cover that can be entrained (SPEC §3): thickness_m over the terrain, or only
+    over the polygons given inline (coordinates_m) or in a file."""
+
+    thickness_m: Positive = 0.25
+    coordinates_m: list[list[float]] | None = None
+    file: str | None = None
+    x_m: list[float] | None = None
 
 
 class Numerics(Strict):
@@ -134,6 +300,21 @@ class Output(Strict):
     figures: bool = True
     flow_axis: Literal["x", "y"] = "x"
     front_min_fluid_neighbors: Annotated[int, Field(ge=0)] = 3
+    raster_cell_m: Positive | None = Field(
+        default=None,
+        description="grid of the peak-field rasters for analytic terrain; "
+        "default 2 l0 (DEM runs use the DEM's grid)",
+    )
+    extent_times_s: list[NonNegative] = []
+    path_m: list[list[float]] | None = Field(
+        default=None,
+        description="path line for the front position (plan); default: the "
+        "x axis through the release (analytic) or the steepest descent from the release (DEM)",
+    )
+    path_file: str | None = None
+    pressure_levels_kpa: list[Positive] = [1.0, 10.0, 30.0]
+    thickness_levels_m: list[Positive] = [0.1, 0.5, 1.0]
+    speed_levels_m_s: list[Positive] = [1.0, 5.0, 10.0]
 
 
 class Limits(Strict):
@@ -145,10 +326,13 @@ class Scenario(Strict):
     description: str = ""
     dimension: Literal[2, 3]
     material: Material = Material()
-    domain: Annotated[Tank | ChannelDomain, Field(discriminator="kind")]
-    release: list[Annotated[BoxRelease | CylinderRelease, Field(discriminator="kind")]] = Field(
-        min_length=1
-    )
+    domain: Annotated[Tank | ChannelDomain | TerrainDomain, Field(discriminator="kind")]
+    release: list[
+        Annotated[BoxRelease | CylinderRelease | LayerRelease, Field(discriminator="kind")]
+    ] = Field(min_length=1)
+    structures: list[Structures] = []
+    gates: list[Gate] = []
+    erodible: Erodible | None = None
     numerics: Numerics
     output: Output = Output()
     limits: Limits = Limits()
@@ -156,6 +340,11 @@ class Scenario(Strict):
     @model_validator(mode="after")
     def _dimensions(self) -> Scenario:
         d = self.dimension
+        if self.domain.kind == "terrain":
+            return self._terrain_dimensions()
+        for name in ("structures", "gates", "erodible"):
+            if getattr(self, name):
+                raise ValueError(f"{name} need domain.kind = 'terrain'")
         if len(self.domain.size_m) != d:
             raise ValueError(
                 f"domain.size_m has {len(self.domain.size_m)} values; dimension = {d} needs {d}"
@@ -173,6 +362,37 @@ class Scenario(Strict):
                 )
         if d == 2 and self.output.flow_axis == "y":
             raise ValueError("output.flow_axis = 'y' needs dimension = 3")
+        return self
+
+    def _terrain_dimensions(self) -> Scenario:
+        d = self.dimension
+        surf = self.domain.surface
+        if d == 3 and surf.kind != "dem" and surf.width_m <= 0:
+            raise ValueError("domain.surface.width_m must be > 0 in 3D")
+        if d == 2 and self.domain.periodic:
+            raise ValueError("domain.periodic needs dimension = 3")
+        for i, r in enumerate(self.release):
+            if r.kind == "cylinder":
+                raise ValueError(f"release[{i}]: a cylinder release needs a tank or channel")
+            if r.kind == "box" and len(r.min_m) != d:
+                raise ValueError(f"release[{i}].min_m needs {d} values")
+            if r.kind == "layer":
+                if d == 2 and r.x_m is None:
+                    raise ValueError(f"release[{i}]: a 2D layer release needs x_m = [a, b]")
+                if r.x_m is not None and (len(r.x_m) != 2 or r.x_m[1] <= r.x_m[0]):
+                    raise ValueError(f"release[{i}].x_m must be [a, b] with b > a")
+                if d == 3 and r.x_m is not None and (r.y_m is None or len(r.y_m) != 2):
+                    raise ValueError(f"release[{i}]: in 3D x_m needs y_m = [c, d]")
+        for i, st in enumerate(self.structures):
+            if d == 2:
+                raise ValueError(f"structures[{i}] ({st.name}): structures need dimension = 3")
+        for i, g in enumerate(self.gates):
+            if d == 2 and g.x_m is None:
+                raise ValueError(f"gates[{i}] ({g.name}): a 2D gate needs x_m")
+            if d == 3 and (g.line_m is None or len(g.line_m) != 2):
+                raise ValueError(
+                    f"gates[{i}] ({g.name}): a 3D gate needs line_m = [[x, y], [x, y]]"
+                )
         return self
 
     @property

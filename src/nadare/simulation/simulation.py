@@ -34,6 +34,16 @@ class SimulationFailed(RuntimeError):
         self.time = time
 
 
+class Boundary(Protocol):
+    """Geometry that changes with the flow (terrain walls made near it)."""
+
+    def update(self, particles: Particles) -> bool:
+        """Before a step: bring the particle set up to date; True if it changed."""
+
+    def check(self, particles: Particles) -> str | None:
+        """After a step: why the state is unusable (a leak through the terrain), or None."""
+
+
 class Writer(Protocol):
     schedule: TimeInterval
 
@@ -112,11 +122,15 @@ class Simulation:
         settings: RunSettings,
         writers: list[Writer] | None = None,
         progress=None,
+        boundaries: list[Boundary] | None = None,
     ) -> None:
         self.particles = particles
         self.stepper = stepper
         self.settings = settings
         self.writers = list(writers or [])
+        self.boundaries = list(boundaries or [])
+        #: callables sim -> dict of extra timeseries columns (terrain path diagnostics)
+        self.row_extras: list = []
         self.progress = progress
         self.time = 0.0
         self.step = 0
@@ -181,6 +195,10 @@ class Simulation:
                 self.step,
                 self.time,
             )
+        for b in self.boundaries:
+            reason = b.check(p)
+            if reason:
+                raise SimulationFailed(reason, self.step, self.time)
         speed = self.speed = diag.max_speed(p)
         if speed > s.fail_speed:
             raise SimulationFailed(
@@ -232,7 +250,7 @@ class Simulation:
             "cg_residual": self.last_info.residual,
             "surface": self.last_info.surface,
             "density_ratio": ratio,
-        }
+        } | {k: v for extra in self.row_extras for k, v in extra(self).items()}
 
     def fire_writers(self, row: dict[str, float]) -> None:
         for w in self.writers:
@@ -255,6 +273,9 @@ class Simulation:
                     self.reason = f"stopped after {max_steps} steps as asked"
                     break
                 self.dt = self.choose_dt()
+                for b in self.boundaries:
+                    if b.update(self.particles):
+                        self.stepper.request_reorder()
                 self.last_info = self.stepper.advance(self.particles, self.dt)
                 self.time += self.dt
                 self.step += 1

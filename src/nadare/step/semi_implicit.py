@@ -112,6 +112,14 @@ class SemiImplicitStep:
         self.max_viscosity = rheology.viscosity_at_rest()
         self.closed = False
         self.last_shear_rate: np.ndarray | None = None
+        self.last_viscosity: np.ndarray | None = None
+        self.last_wall_distance: np.ndarray | None = None
+        self.last_active: np.ndarray | None = None
+        self._reorder_now = False
+
+    def request_reorder(self) -> None:
+        """Reorder for locality at the next step (the particle set changed)."""
+        self._reorder_now = True
 
     @property
     def diffusion_limited(self) -> bool:
@@ -127,7 +135,8 @@ class SemiImplicitStep:
 
     def update_neighbors(self, particles: Particles) -> NeighborList:
         every = self.settings.reorder_every
-        if every > 0 and self.steps_done % every == 0:
+        if (every > 0 and self.steps_done % every == 0) or self._reorder_now:
+            self._reorder_now = False
             particles.reorder(
                 locality_order(particles.position, self.radius, self.period, self.box_lo)
             )
@@ -165,6 +174,7 @@ class SemiImplicitStep:
         info.surface = int(np.count_nonzero(surface & is_fluid))
         self.last_number_density = n_star
         self.last_surface = surface
+        self.last_active = active
         self.steps_done += 1
         return info
 
@@ -210,6 +220,7 @@ class SemiImplicitStep:
             WALL_DISTANCE_FLOOR * self.ref.spacing,
         )
         beta_max = self.settings.mirror_beta_max
+        self.last_viscosity, self.last_wall_distance = nu, wall_dist
         if self.settings.viscous == "implicit":
             clock.lap("operators")
             u_star, info.viscous_iterations = implicit_velocity(

@@ -1,0 +1,202 @@
+"""Georeferenced map figures: a field (peak thickness, velocity, pressure…) over a hillshade.
+
+Uses matplotlib Figure objects with the Agg canvas only (no pyplot global state).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import BoundaryNorm, ListedColormap
+from matplotlib.figure import Figure
+
+from nadare.io.gis import Raster, crs_label
+
+__all__ = ["hillshade", "plot_map"]
+
+
+def _slope_component(z: np.ndarray, axis: int, h: float) -> np.ndarray:
+    """dz/d(index) along ``axis`` / h: central difference where both neighbours are valid,
+    else one-sided, else 0 — so the rim of the valid area keeps its shading."""
+    pad = [(0, 0), (0, 0)]
+    pad[axis] = (1, 1)
+    zp = np.pad(z, pad, constant_values=np.nan)
+    n = z.shape[axis]
+    ahead = np.take(zp, np.arange(2, n + 2), axis=axis)
+    behind = np.take(zp, np.arange(0, n), axis=axis)
+    central = (ahead - behind) / (2 * h)
+    forward = (ahead - z) / h
+    backward = (z - behind) / h
+    out = np.where(np.isfinite(central), central, forward)
+    out = np.where(np.isfinite(out), out, backward)
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def hillshade(
+    z: np.ndarray, dx: float, dy: float, azimuth_deg: float = 315.0, altitude_deg: float = 45.0
+) -> np.ndarray:
+    """Lambertian hillshade in 0..1 of a north-up grid ``z`` (row 0 = north), NaN where z is.
+
+    ``azimuth_deg``: direction the light comes from, clockwise from north (315 = north-west);
+    ``altitude_deg``: sun elevation above the horizon.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    dzdx = _slope_component(z, 1, dx)
+    dzdy = -_slope_component(z, 0, dy)  # rows run southward
+    az = np.radians(azimuth_deg)
+    alt = np.radians(altitude_deg)
+    light = (np.sin(az) * np.cos(alt), np.cos(az) * np.cos(alt), np.sin(alt))
+    norm = np.sqrt(dzdx**2 + dzdy**2 + 1.0)
+    shade = (-dzdx * light[0] - dzdy * light[1] + light[2]) / norm
+    shade = np.clip(shade, 0.0, 1.0)
+    shade[~np.isfinite(z)] = np.nan
+    return shade
+
+
+def _items(items: Iterable, default_colour: str) -> list[tuple[Any, str, str | None]]:
+    """Accept geometry, (geometry, colour) or (geometry, colour, label)."""
+    out = []
+    for it in items:
+        if isinstance(it, tuple | list):
+            geom = it[0]
+            colour = it[1] if len(it) > 1 and it[1] else default_colour
+            label = it[2] if len(it) > 2 else None
+        else:
+            geom, colour, label = it, default_colour, None
+        out.append((geom, colour, label))
+    return out
+
+
+def _lines_of(geom) -> list[np.ndarray]:
+    """All rings / lines of a geometry as (n, 2) arrays."""
+    if geom is None or geom.is_empty:
+        return []
+    gt = geom.geom_type
+    if gt == "Polygon":
+        return [np.asarray(geom.exterior.coords)[:, :2]] + [
+            np.asarray(r.coords)[:, :2] for r in geom.interiors
+        ]
+    if gt in ("LineString", "LinearRing"):
+        return [np.asarray(geom.coords)[:, :2]]
+    if hasattr(geom, "geoms"):
+        return [a for g in geom.geoms for a in _lines_of(g)]
+    return []
+
+
+def _points_of(geom) -> np.ndarray:
+    if geom is None or geom.is_empty:
+        return np.zeros((0, 2))
+    if hasattr(geom, "geoms"):
+        parts = [_points_of(g) for g in geom.geoms]
+        return np.concatenate(parts) if parts else np.zeros((0, 2))
+    return np.asarray(geom.coords)[:, :2]
+
+
+def plot_map(
+    path,
+    dem: Raster,
+    field: np.ndarray | None,
+    title: str,
+    label: str,
+    *,
+    cmap: str = "viridis",
+    levels: Sequence[float] | None = None,
+    outlines: Iterable = (),
+    lines: Iterable = (),
+    points: Iterable = (),
+    alpha: float = 0.75,
+    dpi: int = 130,
+) -> Path:
+    """Draw ``field`` (dem.data's shape, row 0 = north, NaN = no value) over the DEM hillshade.
+
+    Axes are georeferenced (extent from the transform, equal aspect, "x (m)" / "y (m)") with
+    the CRS named in a corner. ``levels`` = class thresholds [l0, l1, ...]: discrete colours
+    for [l0, l1), [l1, l2), ..., [ln, inf); values below l0 are not drawn. Without levels the
+    colour scale is continuous. ``outlines`` (solid), ``lines`` (dashed) and ``points``
+    (markers) are geometries, (geometry, colour) or (geometry, colour, label) items; labels
+    go in the legend. Returns the written path (.png added when there is no suffix).
+    """
+    path = Path(path)
+    if not path.suffix:
+        path = path.with_suffix(".png")
+    xmin, ymin, xmax, ymax = dem.bounds
+    extent = (xmin, xmax, ymin, ymax)
+    dx, dy = dem.cell_size
+
+    fig = Figure(figsize=(8, 8 * max(0.4, min(2.0, (ymax - ymin) / (xmax - xmin)))), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.imshow(
+        hillshade(dem.data, dx, dy),
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+        origin="upper",
+        extent=extent,
+        interpolation="nearest",
+    )
+    if field is not None:
+        field = np.asarray(field, dtype=np.float64)
+        if field.shape != dem.shape:
+            raise ValueError(f"field shape {field.shape} differs from the DEM's {dem.shape}")
+        shown = np.ma.masked_invalid(field)
+        kw: dict[str, Any] = {}
+        if levels is not None:
+            lv = [float(v) for v in levels]
+            if not lv or any(b <= a for a, b in zip(lv, lv[1:], strict=False)):
+                raise ValueError(f"levels must be increasing, got {list(levels)}")
+            shown = np.ma.masked_where(shown.filled(-np.inf) < lv[0], shown)
+            base = matplotlib.colormaps[cmap]
+            colours = base(np.linspace(0.15, 1.0, len(lv)))
+            top = max(lv[-1] * 2 if lv[-1] > 0 else lv[-1] + 1, float(np.nanmax(field, initial=0)))
+            bounds = lv + [top]
+            kw = dict(cmap=ListedColormap(colours), norm=BoundaryNorm(bounds, len(lv)))
+        else:
+            kw = dict(cmap=cmap)
+        im = ax.imshow(
+            shown, origin="upper", extent=extent, interpolation="nearest", alpha=alpha, **kw
+        )
+        cb = fig.colorbar(im, ax=ax, label=label, shrink=0.8)
+        if levels is not None:
+            cb.set_ticks(lv)
+    legend = False
+    for geom, colour, lab in _items(outlines, "red"):
+        for k, xy in enumerate(_lines_of(geom)):
+            ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.4, label=lab if k == 0 else None)
+        legend |= lab is not None
+    for geom, colour, lab in _items(lines, "white"):
+        for k, xy in enumerate(_lines_of(geom)):
+            ax.plot(xy[:, 0], xy[:, 1], "--", color=colour, lw=1.2, label=lab if k == 0 else None)
+        legend |= lab is not None
+    for geom, colour, lab in _items(points, "black"):
+        xy = _points_of(geom)
+        ax.plot(xy[:, 0], xy[:, 1], "o", color=colour, ms=5, label=lab)
+        legend |= lab is not None
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.set_title(title)
+    ax.text(
+        0.01,
+        0.01,
+        crs_label(dem.crs),
+        transform=ax.transAxes,
+        fontsize=7,
+        va="bottom",
+        ha="left",
+        bbox=dict(facecolor="white", alpha=0.7, lw=0),
+    )
+    if legend:
+        ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path

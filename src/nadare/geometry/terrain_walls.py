@@ -1,0 +1,495 @@
+"""Particles placed in layers parallel to a terrain surface, and terrain walls that are
+created only where the flow is.
+
+Layer placement (our choice, docs/terrain.md): take the points of the global lattice
+(spacing l0, at (i + ½) l0) whose normal distance to the surface,
+d = (z − h(x, y)) cosθ with cosθ = 1/√(1 + |∇h|²), falls in a band, and move each one
+along the surface normal to the centre of its layer, d' = ±(k − ½) l0. Every layer is then
+exactly parallel to the surface (no staircase on slopes), and because a band of the lattice
+of normal width l0 holds on average 1/l0^(d−1) points per unit area, each layer keeps the
+lattice's mean density; the tangential spacing is irregular below l0 (a cut-and-project
+set of the lattice). The same rule makes the bed (below the surface), the erodible cover
+and the lowest layer of a release (above it), so they fit together.
+
+Terrain walls are generated per tile of ``tile_cells`` × ``tile_cells`` lattice columns in
+plan and kept only for the tiles within a margin of a fluid particle (:class:`TerrainWalls`),
+so the cost per step follows the flow, not the DEM's area. Terrain wall ids carry
+:data:`TERRAIN_ID_FLAG` and their tile, so the active set can be read back from the
+particles themselves (checkpoints need no extra state).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nadare.geometry.terrain import Surface
+from nadare.state import Kind, Particles
+
+#: Bit set in the id of every terrain wall particle.
+TERRAIN_ID_FLAG = np.int64(1) << np.int64(61)
+_TILE_OFFSET = 1 << 19
+_LOCAL_BITS = 16
+
+
+@dataclass
+class Layered:
+    """Points placed in surface-parallel layers (see the module docstring)."""
+
+    position: np.ndarray  # (m, dim) m
+    distance: np.ndarray  # (m,) signed normal distance to the surface, m (< 0: below)
+    layer: np.ndarray  # (m,) int, 1 = the layer touching the surface
+
+
+@dataclass
+class SurfaceLattice:
+    """Surface-fitted lattice coordinates (s₁, s₂, n) over a height field.
+
+    s₁ = ∫ √(1 + h_x²) dx along x at fixed y and s₂ = ∫ √(1 + h_y²) dy along y at fixed x
+    are arc lengths measured on the surface from the extent's lower corner; n is the
+    distance along the surface normal. Lattice points sit at s = (i + ½) l0 and
+    n = ±(k − ½) l0, so each layer is exactly parallel to the surface with spacing l0 along
+    both arc-length directions (exact on any profile in 2D and on surfaces sloping along
+    x or y in 3D; where h_x h_y ≠ 0 the two directions are not orthogonal and the layer is
+    denser by 1/sin(angle), 4.5 % for a 42° plane facing 45° off the axes — docs/terrain.md).
+
+    The arc-length integrals are tabulated on a grid of step ``grid_step`` (the DEM's cell,
+    or l0/2 for analytic surfaces) and interpolated bilinearly; plan positions come from a
+    vectorised Newton inversion of (s₁, s₂)(x, y).
+    """
+
+    surface: Surface
+    spacing: float
+    dim: int
+    grid_step: float
+
+    def __post_init__(self) -> None:
+        xmin, xmax, ymin, ymax = self.surface.extent()
+        st = self.grid_step
+        self.gx = xmin + st * np.arange(int(np.ceil((xmax - xmin) / st - 1e-9)) + 1)
+        self.gx[-1] = min(self.gx[-1], xmax)
+        if self.dim == 3:
+            self.gy = ymin + st * np.arange(int(np.ceil((ymax - ymin) / st - 1e-9)) + 1)
+            self.gy[-1] = min(self.gy[-1], ymax)
+            xx, yy = np.meshgrid(self.gx, self.gy, indexing="xy")
+            h = self.surface.height(xx.ravel(), yy.ravel()).reshape(xx.shape)
+        else:
+            self.gy = np.array([0.0])
+            h = self.surface.height(self.gx)[None, :]
+        self.h = h
+        # Slopes next to no-data cells are unknown: they count as flat (0) in the arc
+        # lengths and normals rather than as a jump to a fill value.
+        if self.dim == 3:
+            hy, hx = np.gradient(h, self.gy, self.gx)
+        else:
+            hx = np.gradient(h[0], self.gx)[None, :]
+            hy = np.zeros_like(hx)
+        hx = np.nan_to_num(hx, nan=0.0)
+        hy = np.nan_to_num(hy, nan=0.0)
+        self.hx, self.hy = hx, hy
+        fx = np.sqrt(1.0 + hx * hx)
+        dxs = np.diff(self.gx)[None, :]
+        self.s1 = np.concatenate(
+            [np.zeros((h.shape[0], 1)), np.cumsum(0.5 * (fx[:, 1:] + fx[:, :-1]) * dxs, axis=1)],
+            axis=1,
+        )
+        if self.dim == 3:
+            fy = np.sqrt(1.0 + hy * hy)
+            dys = np.diff(self.gy)[:, None]
+            self.s2 = np.concatenate(
+                [np.zeros((1, h.shape[1])), np.cumsum(0.5 * (fy[1:] + fy[:-1]) * dys, axis=0)],
+                axis=0,
+            )
+        else:
+            self.s2 = np.zeros_like(self.s1)
+
+    # -- interpolation on the tabulated grid ---------------------------------------------
+    def _interp(self, field, x, y):
+        gx, gy = self.gx, self.gy
+        i = np.clip(np.searchsorted(gx, x) - 1, 0, max(gx.size - 2, 0))
+        tx = np.clip((x - gx[i]) / (gx[np.minimum(i + 1, gx.size - 1)] - gx[i] + 1e-300), 0, 1)
+        if self.dim == 2:
+            row = field[0]
+            return (1 - tx) * row[i] + tx * row[np.minimum(i + 1, gx.size - 1)]
+        j = np.clip(np.searchsorted(gy, y) - 1, 0, max(gy.size - 2, 0))
+        ty = np.clip((y - gy[j]) / (gy[np.minimum(j + 1, gy.size - 1)] - gy[j] + 1e-300), 0, 1)
+        i1, j1 = np.minimum(i + 1, gx.size - 1), np.minimum(j + 1, gy.size - 1)
+        return (
+            (1 - tx) * (1 - ty) * field[j, i]
+            + tx * (1 - ty) * field[j, i1]
+            + (1 - tx) * ty * field[j1, i]
+            + tx * ty * field[j1, i1]
+        )
+
+    def arc(self, x, y=None) -> tuple[np.ndarray, np.ndarray]:
+        """(s₁, s₂) (m) at plan points."""
+        return self._interp(self.s1, x, y), self._interp(self.s2, x, y)
+
+    def normal(self, x, y=None) -> np.ndarray:
+        """Unit upward surface normal (m, dim) from the tabulated gradient."""
+        hx = self._interp(self.hx, x, y)
+        hy = self._interp(self.hy, x, y) if self.dim == 3 else np.zeros_like(hx)
+        norm = np.sqrt(1.0 + hx * hx + hy * hy)
+        if self.dim == 2:
+            return np.stack([-hx / norm, 1.0 / norm], axis=1)
+        return np.stack([-hx / norm, -hy / norm, 1.0 / norm], axis=1)
+
+    def to_plan(self, s1, s2=None) -> np.ndarray:
+        """Plan points (m, dim−1) whose arc-length coordinates are (s₁, s₂); NaN outside."""
+        s1 = np.asarray(s1, float)
+        if self.dim == 2:
+            row = self.s1[0]
+            x = np.interp(s1, row, self.gx, left=np.nan, right=np.nan)
+            return x[:, None]
+        s2 = np.asarray(s2, float)
+        st = self.grid_step
+        xmin, xmax, ymin, ymax = self.surface.extent()
+        x = np.clip(xmin + s1 * (self.gx[-1] - xmin) / max(self.s1[:, -1].mean(), st), xmin, xmax)
+        y = np.clip(ymin + s2 * (self.gy[-1] - ymin) / max(self.s2[-1, :].mean(), st), ymin, ymax)
+        eps = 0.25 * st
+        for _ in range(30):
+            a1, a2 = self.arc(x, y)
+            r1, r2 = a1 - s1, a2 - s2
+            if max(np.abs(r1).max(initial=0), np.abs(r2).max(initial=0)) < 1e-9 * self.spacing:
+                break
+            ex = np.where(x + eps > xmax, -eps, eps)
+            ey = np.where(y + eps > ymax, -eps, eps)
+            b1, b2 = self.arc(x + ex, y)
+            c1, c2 = self.arc(x, y + ey)
+            j11, j21 = (b1 - a1) / ex, (b2 - a2) / ex
+            j12, j22 = (c1 - a1) / ey, (c2 - a2) / ey
+            det = j11 * j22 - j12 * j21
+            x = np.clip(x - (j22 * r1 - j12 * r2) / det, xmin, xmax)
+            y = np.clip(y - (-j21 * r1 + j11 * r2) / det, ymin, ymax)
+        a1, a2 = self.arc(x, y)
+        bad = (np.abs(a1 - s1) > 1e-6 * self.spacing) | (np.abs(a2 - s2) > 1e-6 * self.spacing)
+        x[bad] = np.nan
+        y[bad] = np.nan
+        return np.stack([x, y], axis=1)
+
+    def columns(self, plan_lo, plan_hi) -> np.ndarray:
+        """Plan points of the surface lattice (s = (i + ½) l0) inside [plan_lo, plan_hi)."""
+        l0 = self.spacing
+        lo = np.atleast_1d(np.asarray(plan_lo, float))
+        hi = np.atleast_1d(np.asarray(plan_hi, float))
+        xmin, xmax, ymin, ymax = self.surface.extent()
+        lo = np.maximum(lo, [xmin, ymin][: lo.size])
+        hi = np.minimum(hi, [xmax, ymax][: hi.size])
+        if np.any(hi <= lo):
+            return np.zeros((0, self.dim - 1))
+        if self.dim == 2:
+            a = self.arc(np.array([lo[0], hi[0]]))[0]
+            i = np.arange(np.floor(a[0] / l0 - 0.5), np.ceil(a[1] / l0 - 0.5) + 1)
+            pts = self.to_plan((i + 0.5) * l0)
+        else:
+            t = np.linspace(0, 1, 33)
+            ex = np.concatenate(
+                [
+                    lo[0] + t * (hi[0] - lo[0]),
+                    np.full(33, hi[0]),
+                    lo[0] + t * (hi[0] - lo[0]),
+                    np.full(33, lo[0]),
+                ]
+            )
+            ey = np.concatenate(
+                [
+                    np.full(33, lo[1]),
+                    lo[1] + t * (hi[1] - lo[1]),
+                    np.full(33, hi[1]),
+                    lo[1] + t * (hi[1] - lo[1]),
+                ]
+            )
+            a1, a2 = self.arc(ex, ey)
+            i = np.arange(np.floor(a1.min() / l0 - 0.5) - 1, np.ceil(a1.max() / l0 - 0.5) + 2)
+            j = np.arange(np.floor(a2.min() / l0 - 0.5) - 1, np.ceil(a2.max() / l0 - 0.5) + 2)
+            ii, jj = np.meshgrid(i, j, indexing="ij")
+            pts = self.to_plan((ii.ravel() + 0.5) * l0, (jj.ravel() + 0.5) * l0)
+        ok = np.all(np.isfinite(pts), axis=1) & np.all(pts >= lo - 1e-12, axis=1)
+        ok &= np.all(pts < hi - 1e-12, axis=1) | np.all(
+            np.isclose(pts, hi) & (hi >= [xmax, ymax][: hi.size]), axis=1
+        )
+        return pts[ok]
+
+    def layers(
+        self, plan_lo, plan_hi, first: int, last: int, above: bool, base: Callable | None = None
+    ) -> Layered:
+        """Layers first..last (1 = touching the surface) above or below the surface, on
+        the columns inside [plan_lo, plan_hi); ``base`` raises the surface (m)."""
+        cols = self.columns(plan_lo, plan_hi)
+        dim = self.dim
+        if cols.shape[0] == 0 or last < first:
+            return Layered(np.zeros((0, dim)), np.zeros(0), np.zeros(0, int))
+        x = cols[:, 0]
+        y = cols[:, 1] if dim == 3 else None
+        h = self.surface.height(x, y)
+        if base is not None:
+            h = h + base(x, y)
+        ok = np.isfinite(h)
+        cols, h = cols[ok], h[ok]
+        x = cols[:, 0]
+        y = cols[:, 1] if dim == 3 else None
+        nrm = self.normal(x, y)
+        k = np.arange(first, last + 1)
+        sign = 1.0 if above else -1.0
+        d = sign * (k - 0.5) * self.spacing
+        top = np.concatenate([cols, h[:, None]], axis=1)
+        pos = top[:, None, :] + d[None, :, None] * nrm[:, None, :]
+        m = cols.shape[0]
+        return Layered(pos.reshape(-1, dim), np.tile(d, m), np.tile(k, m).astype(int))
+
+
+def tile_keys(index: np.ndarray) -> np.ndarray:
+    """One int64 per tile index pair (I, J) (I, J may be negative)."""
+    i = index[:, 0].astype(np.int64) + _TILE_OFFSET
+    j = index[:, 1].astype(np.int64) + _TILE_OFFSET
+    return (i << np.int64(20)) | j
+
+
+def key_index(keys: np.ndarray) -> np.ndarray:
+    keys = np.asarray(keys, dtype=np.int64)
+    i = (keys >> np.int64(20)) - _TILE_OFFSET
+    j = (keys & np.int64((1 << 20) - 1)) - _TILE_OFFSET
+    return np.stack([i, j], axis=1)
+
+
+@dataclass
+class Tile:
+    position: np.ndarray
+    kind: np.ndarray
+    depth: np.ndarray
+    structure: np.ndarray
+    id: np.ndarray
+
+
+@dataclass
+class TerrainWalls:
+    """The terrain's wall and dummy particles, made per tile near the flow.
+
+    surface: the bed (terrain with dams on it). layers: wall + dummy layers; the first
+    ``wall_layers`` are WALL. ``structure_of(x, y) -> int32`` tags wall particles that
+    belong to a structure (a dam's footprint), −1 elsewhere. ``periodic_width`` > 0: y is
+    periodic with that length (one tile spans it). ``margin`` (m): tiles within it of a
+    fluid particle are present. ``exclude``: structure particles (m, dim); terrain
+    particles closer than 0.75 l0 to one are left out.
+    """
+
+    lattice: SurfaceLattice
+    layers: int
+    wall_layers: int
+    margin: float
+    tile_cells: int = 8
+    periodic_width: float = 0.0
+    structure_of: Callable | None = None
+    exclude: np.ndarray | None = None
+    tiles: dict[int, Tile] = field(default_factory=dict)
+    rebuilds: int = 0
+
+    @property
+    def surface(self) -> Surface:
+        return self.lattice.surface
+
+    @property
+    def spacing(self) -> float:
+        return self.lattice.spacing
+
+    @property
+    def dim(self) -> int:
+        return self.lattice.dim
+
+    @property
+    def tile_size(self) -> float:
+        return self.tile_cells * self.spacing
+
+    def _plan_index(self, xy: np.ndarray) -> np.ndarray:
+        idx = np.zeros((xy.shape[0], 2), dtype=np.int64)
+        idx[:, 0] = np.floor(xy[:, 0] / self.tile_size)
+        if self.dim == 3 and self.periodic_width <= 0:
+            idx[:, 1] = np.floor(xy[:, 1] / self.tile_size)
+        return idx
+
+    def needed(self, fluid_position: np.ndarray) -> np.ndarray:
+        """Sorted keys of the tiles within ``margin`` (plan) of any fluid particle."""
+        if fluid_position.shape[0] == 0:
+            return np.zeros(0, dtype=np.int64)
+        base = np.unique(self._plan_index(fluid_position[:, :-1]), axis=0)
+        r = int(np.ceil(self.margin / self.tile_size))
+        steps = np.arange(-r, r + 1)
+        if self.dim == 3 and self.periodic_width <= 0:
+            di, dj = np.meshgrid(steps, steps, indexing="ij")
+            offsets = np.stack([di.ravel(), dj.ravel()], axis=1)
+        else:
+            offsets = np.stack([steps, np.zeros_like(steps)], axis=1)
+        allidx = (base[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+        allidx = self._clip(allidx)
+        return np.unique(tile_keys(allidx))
+
+    def _clip(self, idx: np.ndarray) -> np.ndarray:
+        xmin, xmax, ymin, ymax = self.surface.extent()
+        t = self.tile_size
+        ok = (idx[:, 0] >= np.floor(xmin / t)) & (idx[:, 0] <= np.floor(xmax / t))
+        if self.dim == 3 and self.periodic_width <= 0:
+            ok &= (idx[:, 1] >= np.floor(ymin / t)) & (idx[:, 1] <= np.floor(ymax / t))
+        return idx[ok]
+
+    def tile(self, key: int) -> Tile:
+        """The particles of one tile (made on first use, then cached)."""
+        if key in self.tiles:
+            return self.tiles[key]
+        i, j = key_index(np.array([key]))[0]
+        t = self.tile_size
+        xmin, xmax, ymin, ymax = self.surface.extent()
+        lo = [max(i * t, xmin)]
+        hi = [min((i + 1) * t, xmax + 1e-9)]
+        if self.dim == 3:
+            if self.periodic_width > 0:
+                lo.append(0.0)
+                hi.append(self.periodic_width)
+            else:
+                lo.append(max(j * t, ymin))
+                hi.append(min((j + 1) * t, ymax + 1e-9))
+        lay = self.lattice.layers(np.array(lo), np.array(hi), 1, self.layers, above=False)
+        if self.exclude is not None and self.exclude.shape[0] and lay.position.shape[0]:
+            # Structures reach below the surface: their particles replace the terrain's.
+            d, _ = cKDTree(self.exclude).query(
+                lay.position, k=1, distance_upper_bound=0.75 * self.spacing
+            )
+            keep = ~np.isfinite(d)
+            lay = Layered(lay.position[keep], lay.distance[keep], lay.layer[keep])
+        n = lay.position.shape[0]
+        if n >= 1 << _LOCAL_BITS:
+            raise ValueError(f"terrain tile {i},{j} holds {n} particles; lower tile_cells")
+        kind = np.where(lay.layer <= self.wall_layers, Kind.WALL, Kind.DUMMY).astype(np.int8)
+        structure = np.full(n, -1, dtype=np.int32)
+        if self.structure_of is not None and n:
+            y = lay.position[:, 1] if self.dim == 3 else None
+            structure = self.structure_of(lay.position[:, 0], y).astype(np.int32)
+        ids = (
+            TERRAIN_ID_FLAG
+            | (np.int64(key) << np.int64(_LOCAL_BITS))
+            | np.arange(n, dtype=np.int64)
+        )
+        tile = Tile(lay.position, kind, -lay.distance, structure, ids)
+        self.tiles[key] = tile
+        return tile
+
+    def particles_of(self, keys: np.ndarray) -> Tile:
+        parts = [self.tile(int(k)) for k in keys]
+        dim = self.dim
+        if not parts:
+            return Tile(
+                np.zeros((0, dim)),
+                np.zeros(0, np.int8),
+                np.zeros(0),
+                np.zeros(0, np.int32),
+                np.zeros(0, np.int64),
+            )
+        return Tile(
+            np.concatenate([p.position for p in parts]),
+            np.concatenate([p.kind for p in parts]),
+            np.concatenate([p.depth for p in parts]),
+            np.concatenate([p.structure for p in parts]),
+            np.concatenate([p.id for p in parts]),
+        )
+
+    @staticmethod
+    def present(particles: Particles) -> np.ndarray:
+        """Sorted keys of the tiles whose particles are in ``particles``."""
+        ids = particles.id[(particles.id & TERRAIN_ID_FLAG) != 0]
+        keys = (ids & ~TERRAIN_ID_FLAG) >> np.int64(_LOCAL_BITS)
+        return np.unique(keys)
+
+    def update(self, particles: Particles) -> bool:
+        """Bring the terrain walls in ``particles`` to the tiles the flow needs now.
+
+        Returns True when the particle arrays were rebuilt (other particles keep their
+        state; retained wall particles keep their pressure as the solver's warm start).
+        """
+        fluid = particles.kind == Kind.FLUID
+        want = self.needed(particles.position[fluid])
+        have = self.present(particles)
+        if want.size == have.size and np.array_equal(want, have):
+            return False
+        replace_terrain(particles, self.particles_of(want))
+        self.rebuilds += 1
+        return True
+
+
+def replace_terrain(particles: Particles, walls: Tile) -> None:
+    """Swap the terrain wall block of ``particles`` for ``walls`` (in place)."""
+    is_terrain = (particles.id & TERRAIN_ID_FLAG) != 0
+    old_ids = particles.id[is_terrain]
+    old_pressure = particles.pressure[is_terrain]
+    keep = ~is_terrain
+    n_new = walls.id.size
+    pressure = np.zeros(n_new)
+    if old_ids.size and n_new:
+        order = np.argsort(old_ids)
+        pos = np.searchsorted(old_ids[order], walls.id)
+        pos = np.minimum(pos, old_ids.size - 1)
+        hit = old_ids[order][pos] == walls.id
+        pressure[hit] = old_pressure[order][pos[hit]]
+    dim = particles.dim
+    particles.position = np.ascontiguousarray(
+        np.concatenate([particles.position[keep], walls.position.reshape(-1, dim)])
+    )
+    particles.velocity = np.ascontiguousarray(
+        np.concatenate([particles.velocity[keep], np.zeros((n_new, dim))])
+    )
+    particles.pressure = np.concatenate([particles.pressure[keep], pressure])
+    particles.kind = np.concatenate([particles.kind[keep], walls.kind]).astype(np.int8)
+    particles.id = np.concatenate([particles.id[keep], walls.id]).astype(np.int64)
+    extra = particles.extra
+    extra["wall_depth"] = np.concatenate([_extra(particles, "wall_depth", keep, 0.0), walls.depth])
+    extra["structure"] = np.concatenate(
+        [_extra(particles, "structure", keep, -1).astype(np.int32), walls.structure]
+    )
+    for key in list(extra):
+        if key not in ("wall_depth", "structure"):
+            extra[key] = np.concatenate([extra[key][keep], np.zeros(n_new, extra[key].dtype)])
+
+
+def _extra(particles: Particles, key: str, keep: np.ndarray, fill) -> np.ndarray:
+    value = particles.extra.get(key)
+    if value is None:
+        return np.full(int(keep.sum()), fill)
+    return value[keep]
+
+
+@dataclass
+class TerrainBoundary:
+    """The terrain as seen by the time loop: walls follow the flow (``update``), and a
+    fluid particle more than ``leak_depth`` (m) below the bed or over no-data is a failure
+    (``check``)."""
+
+    walls: TerrainWalls
+    leak_depth: float
+
+    def update(self, particles: Particles) -> bool:
+        return self.walls.update(particles)
+
+    def check(self, particles: Particles) -> str | None:
+        fluid = np.flatnonzero(particles.kind == Kind.FLUID)
+        if fluid.size == 0:
+            return None
+        pos = particles.position[fluid]
+        dim = pos.shape[1]
+        h = self.walls.surface.height(pos[:, 0], pos[:, 1] if dim == 3 else None)
+        nodata = ~np.isfinite(h)
+        if nodata.any():
+            i = int(np.flatnonzero(nodata)[0])
+            return (
+                f"{int(nodata.sum())} fluid particles reached the edge of the terrain's data "
+                f"(first: id {int(particles.id[fluid[i]])} at {np.round(pos[i], 3).tolist()} m)"
+            )
+        below = pos[:, -1] < h - self.leak_depth
+        if below.any():
+            i = int(np.flatnonzero(below)[0])
+            return (
+                f"{int(below.sum())} fluid particles leaked through the terrain (more than "
+                f"{self.leak_depth:.3g} m below the bed; first: id {int(particles.id[fluid[i]])} "
+                f"at {np.round(pos[i], 3).tolist()} m, bed at {h[i]:.3f} m)"
+            )
+        return None

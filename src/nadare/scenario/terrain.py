@@ -1,0 +1,586 @@
+"""Build a terrain run from its scenario: surface, structures, erodible cover, release,
+gates and the output grid. GIS formats stop here: the solver gets particles, a
+:class:`~nadare.geometry.terrain_walls.TerrainWalls` and plain arrays.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import rasterio
+import shapely
+from scipy.spatial import cKDTree
+from shapely.geometry import LineString, Polygon, box
+
+from nadare.analysis.gates import Gate as GateLine
+from nadare.geometry.structures import Dam, GuideWall, PileRow, StructureError, StructureParticles
+from nadare.geometry.terrain import (
+    GridSurface,
+    Gully,
+    InclinedPlane,
+    ParabolicSlope,
+    PlaneToRunout,
+    RaisedSurface,
+    Surface,
+)
+from nadare.geometry.terrain_walls import SurfaceLattice, TerrainWalls
+from nadare.io.gis import (
+    GisError,
+    Raster,
+    inline_polygon,
+    read_dem,
+    read_features,
+    release_thickness,
+    resolve_crs,
+)
+from nadare.scenario.load import ScenarioError
+from nadare.scenario.schema import Scenario
+from nadare.state import Kind
+
+log = logging.getLogger("nadare")
+
+
+@dataclass
+class TerrainGeometry:
+    """Everything a terrain run is made of (m, SI)."""
+
+    surface: Surface  # the bed: terrain with dams on it
+    lattice: SurfaceLattice
+    walls: TerrainWalls
+    fluid: np.ndarray
+    static: np.ndarray  # structure + erodible particles (m, dim)
+    static_kind: np.ndarray
+    static_depth: np.ndarray
+    static_structure: np.ndarray
+    structure_names: list[str]
+    gates: list[GateLine]
+    grid: Raster  # output rasters' grid (the DEM's, or made for analytic terrain)
+    crs: object
+    path: np.ndarray  # (k, 2) plan polyline of the path (2D: (k, 1))
+    release_polygons: list = field(default_factory=list)
+    structure_outlines: list = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    release_top: float = 0.0  # highest release elevation (m), for the travel angle
+    release_start: float = 0.0  # path coordinate of the release's top (m)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        xmin, xmax, ymin, ymax = self.surface.extent()
+        h = self.lattice.h
+        zlo = float(np.nanmin(h)) - 10 * self.lattice.spacing
+        zhi = float(np.nanmax(h)) + max(10.0, float(np.nanmax(h) - np.nanmin(h)))
+        if self.lattice.dim == 2:
+            return np.array([xmin, zlo]), np.array([xmax, zhi])
+        return np.array([xmin, ymin, zlo]), np.array([xmax, ymax, zhi])
+
+
+def build_surface(s: Scenario) -> tuple[Surface, Raster | None, object, list[str]]:
+    """The terrain surface, the DEM raster (None for analytic surfaces) and its CRS."""
+    surf = s.domain.surface
+    width = getattr(surf, "width_m", 0.0)
+    if surf.kind == "plane":
+        return InclinedPlane(surf.slope_deg, surf.length_m, width), None, None, []
+    if surf.kind in ("plane-runout", "gully"):
+        profile = PlaneToRunout(
+            surf.slope_deg,
+            surf.slope_length_m,
+            surf.runout_length_m,
+            surf.transition_radius_m,
+            width,
+        )
+        if surf.kind == "gully":
+            return Gully(profile, surf.channel_width_m, surf.bank_height_m), None, None, []
+        return profile, None, None, []
+    if surf.kind == "parabola":
+        return (
+            ParabolicSlope(surf.drop_m, surf.length_m, surf.runout_length_m, width),
+            None,
+            None,
+            [],
+        )
+    try:
+        dem = read_dem(surf.path, tuple(surf.crop_m) if surf.crop_m else None)
+    except GisError as exc:
+        raise ScenarioError(f"domain.surface.path: {exc}") from None
+    x0, y0, dx, dy, z = dem.grid()
+    if s.dimension == 2:
+        raise ScenarioError("domain.surface.kind = 'dem' needs dimension = 3")
+    return GridSurface(x0, y0, dx, dy, z, dem.crs), dem, dem.crs, []
+
+
+def _output_grid(s: Scenario, surface: Surface, dem: Raster | None) -> Raster:
+    if dem is not None:
+        return dem
+    cell = s.output.raster_cell_m or 2 * s.numerics.spacing_m
+    xmin, xmax, ymin, ymax = surface.extent()
+    if s.dimension == 2:
+        ymin, ymax = -0.5 * cell, 0.5 * cell
+    cols = max(1, int(np.ceil((xmax - xmin) / cell)))
+    rows = max(1, int(np.ceil((ymax - ymin) / cell)))
+    transform = rasterio.Affine(cell, 0.0, xmin, 0.0, -cell, ymin + rows * cell)
+    xc = xmin + (np.arange(cols) + 0.5) * cell
+    yc = ymin + rows * cell - (np.arange(rows) + 0.5) * cell
+    xx, yy = np.meshgrid(xc, yc)
+    z = surface.height(xx.ravel(), None if s.dimension == 2 else yy.ravel()).reshape(xx.shape)
+    return Raster(data=z, transform=transform, crs=None, driver="GTiff", path=None)
+
+
+def _polygons(item, what: str) -> tuple[list[tuple[Polygon, float | None]], object, str]:
+    """Polygons (with thickness where known) of a release / erodible entry."""
+    if getattr(item, "file", None):
+        try:
+            features, crs = read_features(item.file)
+            if what == "release":
+                pairs = release_thickness(
+                    features, item.thickness_m, item.thickness_attribute, source=item.file
+                )
+            else:
+                pairs = [(f.geometry, None) for f in features]
+        except GisError as exc:
+            raise ScenarioError(f"{what}: {exc}") from None
+        return pairs, crs, item.file
+    if getattr(item, "coordinates_m", None):
+        try:
+            poly = inline_polygon(item.coordinates_m, source=f"{what}.coordinates_m")
+        except GisError as exc:
+            raise ScenarioError(str(exc)) from None
+        return [(poly, getattr(item, "thickness_m", None))], None, f"{what}.coordinates_m"
+    return [], None, what
+
+
+def _structures(s: Scenario, base: Surface, files_crs: list):
+    """Dams (raise the bed) and particle structures (piles, walls) of the scenario."""
+    dams: list[tuple[int, Dam]] = []
+    solids: list[tuple[int, object]] = []
+    for i, st in enumerate(s.structures):
+        where = f"structures[{i}] ({st.name})"
+        try:
+            if st.kind == "piles":
+                solids.append(
+                    (
+                        i,
+                        PileRow(
+                            name=st.name,
+                            width=st.width_m,
+                            height=st.height_m,
+                            shape=st.shape,
+                            start=tuple(st.start_m) if st.start_m else None,
+                            end=tuple(st.end_m) if st.end_m else None,
+                            center=tuple(st.center_m) if st.center_m else None,
+                            direction_deg=st.direction_deg,
+                            count=st.count,
+                            gap=st.gap_m,
+                            porosity=st.porosity,
+                        ),
+                    )
+                )
+            elif st.kind == "wall":
+                solids.append(
+                    (i, GuideWall(st.name, np.asarray(st.line_m, float), st.height_m, st.side))
+                )
+            else:
+                if st.file:
+                    try:
+                        features, crs = read_features(st.file)
+                    except GisError as exc:
+                        raise ScenarioError(f"{where}: {exc}") from None
+                    files_crs.append((st.file, crs))
+                    lines = [f for f in features if isinstance(f.geometry, LineString)]
+                    if not lines:
+                        raise ScenarioError(f"{where}: {st.file} holds no line")
+                    crest = np.asarray(lines[0].geometry.coords, float)
+                    slope = lines[0].attributes.get("slope", st.slope_deg)
+                    dams.append((i, Dam(st.name, crest, float(slope), st.height_m)))
+                elif st.crest_m:
+                    crest = np.asarray(st.crest_m, float)
+                    dams.append((i, Dam(st.name, crest, st.slope_deg, st.height_m)))
+                else:
+                    raise ScenarioError(f"{where}: a dam needs crest_m or file")
+        except (StructureError, ValueError) as exc:
+            if isinstance(exc, ScenarioError):
+                raise
+            raise ScenarioError(f"{where}: {exc}") from None
+    return dams, solids
+
+
+def _base_fn(surface: Surface, dim: int):
+    if dim == 3:
+        return lambda x, y: surface.height(np.asarray(x, float), np.asarray(y, float))
+    return lambda x, y: surface.height(np.asarray(x, float))
+
+
+def _inside(polys, xy: np.ndarray) -> np.ndarray:
+    if not polys:
+        return np.zeros(xy.shape[0], bool)
+    geom = shapely.union_all([p for p in polys])
+    return shapely.contains_xy(geom, xy[:, 0], xy[:, 1])
+
+
+def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
+    """The geometry of a terrain scenario (raises ScenarioError naming the key)."""
+    l0 = s.numerics.spacing_m
+    dim = s.dimension
+    base, dem, crs, notes = build_surface(s)
+    files_crs: list = []
+    dams, solids = _structures(s, base, files_crs)
+    surface: Surface = RaisedSurface(base, [d.surface for _, d in dams]) if dams else base
+    grid_step = min(dem.cell_size) if dem is not None else l0 / 2
+    lattice = SurfaceLattice(surface, l0, dim, grid_step)
+    height = _base_fn(surface, dim)
+
+    # -- structures -------------------------------------------------------------------
+    parts: list[StructureParticles] = []
+    outlines: list = []
+    ids: list[int] = []
+    for i, solid in solids:
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                if isinstance(solid, PileRow):
+                    p = solid.particles(l0, height, layers * l0, s.numerics.wall_layers)
+                    outlines.extend(solid.footprints())
+                else:
+                    p = solid.particles(l0, height, layers * l0, layers, s.numerics.wall_layers)
+                    outlines.append(LineString(solid.line))
+            for w in caught:
+                notes.append(f"structures[{i}] ({s.structures[i].name}): {w.message}")
+        except (StructureError, ValueError) as exc:
+            raise ScenarioError(f"structures[{i}] ({s.structures[i].name}): {exc}") from None
+        parts.append(p)
+        ids.append(i)
+    dam_index = {id(d): i for i, d in dams}
+
+    def structure_of(x, y):
+        out = np.full(np.size(x), -1, dtype=np.int32)
+        if not dams:
+            return out
+        b = base.height(x, y)
+        for i, d in dams:
+            top = d.surface(x, y, base.height)
+            out[np.nan_to_num(top, nan=-np.inf) > b + 1e-6] = i
+        return out
+
+    del dam_index
+    for _i, d in dams:
+        try:
+            outlines.append(d.footprint(base.height, l0))
+        except Exception:  # an outline is only for maps
+            outlines.append(LineString(d.crest[:, :2]))
+
+    # -- erodible cover ---------------------------------------------------------------
+    cover_layers = 0
+    cover_polys: list = []
+    static_pos, static_kind, static_depth, static_struct = [], [], [], []
+    xmin, xmax, ymin, ymax = surface.extent()
+    plan_lo = np.array([xmin, ymin][: dim - 1])
+    plan_hi = np.array([xmax, ymax][: dim - 1])
+    if s.erodible is not None:
+        cover_layers = max(1, int(round(s.erodible.thickness_m / l0)))
+        e = s.erodible
+        pairs, ecrs, src = _polygons(e, "erodible")
+        if ecrs is not None or e.file:
+            files_crs.append((src, ecrs))
+        cover_polys = [p for p, _ in pairs]
+        lay = lattice.layers(plan_lo, plan_hi, 1, cover_layers, above=True)
+        keep = np.ones(lay.position.shape[0], bool)
+        plan = _plan_of(lay.position, lattice, cover_layers, dim)
+        if cover_polys:
+            keep &= _inside(cover_polys, plan)
+        elif e.x_m is not None:
+            keep &= (plan[:, 0] >= e.x_m[0]) & (plan[:, 0] < e.x_m[1])
+        static_pos.append(lay.position[keep])
+        static_kind.append(np.full(int(keep.sum()), Kind.ERODIBLE, np.int8))
+        static_depth.append((cover_layers - lay.layer[keep] + 0.5) * l0)
+        static_struct.append(np.full(int(keep.sum()), -1, np.int32))
+
+    # -- CRS --------------------------------------------------------------------------
+    release_pairs = []
+    for i, r in enumerate(s.release):
+        if r.kind == "layer" and (r.file or r.coordinates_m):
+            pairs, rcrs, src = _polygons(r, "release")
+            if r.file:
+                files_crs.append((src, rcrs))
+            release_pairs.append((i, pairs))
+    if dem is not None and files_crs:
+        try:
+            crs, more = resolve_crs(dem, files_crs)
+        except GisError as exc:
+            raise ScenarioError(str(exc)) from None
+        notes.extend(more)
+
+    # -- release ----------------------------------------------------------------------
+    fluid_blocks = []
+    release_outlines = []
+    for i, r in enumerate(s.release):
+        where = f"release[{i}]"
+        if r.kind == "box":
+            lo, hi = np.asarray(r.min_m, float), np.asarray(r.max_m, float)
+            pts = _layer_fill(lattice, lo[:-1], hi[:-1], 1, 10**6, cover_polys, cover_layers, s)
+            pts = pts[(pts[:, -1] >= lo[-1]) & (pts[:, -1] < hi[-1])]
+            release_outlines.append(box(lo[0], lo[1], hi[0], hi[1]) if dim == 3 else None)
+            polys = []
+        elif r.x_m is not None:
+            n = max(1, int(round(r.thickness_m / l0)))
+            lo = np.array([r.x_m[0]] + ([r.y_m[0]] if dim == 3 else []))
+            hi = np.array([r.x_m[1]] + ([r.y_m[1]] if dim == 3 else []))
+            pts = _layer_fill(lattice, lo, hi, 1, n, cover_polys, cover_layers, s)
+            polys = [box(lo[0], lo[1], hi[0], hi[1])] if dim == 3 else []
+            release_outlines.extend(polys)
+        else:
+            pairs = dict(release_pairs)[i]
+            blocks = []
+            polys = []
+            for k, (poly, thick) in enumerate(pairs):
+                if thick is None:
+                    raise ScenarioError(f"{where}: feature {k} has no thickness")
+                _check_inside(poly, surface, dem, f"{where} feature {k}")
+                bx = np.array(poly.bounds)
+                n = max(1, int(round(thick / l0)))
+                pts = _layer_fill(
+                    lattice, bx[:2], bx[2:] + 1e-9, 1, n, cover_polys, cover_layers, s
+                )
+                plan = _plan_of_fluid(pts, lattice, dim)
+                blocks.append(pts[shapely.contains_xy(poly, plan[:, 0], plan[:, 1])])
+                polys.append(poly)
+            pts = np.concatenate(blocks) if blocks else np.zeros((0, dim))
+            release_outlines.extend(polys)
+        if pts.shape[0] == 0:
+            raise ScenarioError(
+                f"{where}: holds no particle at numerics.spacing_m = {l0} m (is it on the "
+                "terrain, and thicker than half a spacing?)"
+            )
+        for p_i, sp in zip(ids, parts, strict=True):
+            if sp.n and _overlaps(sp.position, pts, 0.75 * l0):
+                raise ScenarioError(
+                    f"structures[{p_i}] ({s.structures[p_i].name}) stands inside {where}: "
+                    "move the structure or the release"
+                )
+        fluid_blocks.append(pts)
+    fluid = np.concatenate(fluid_blocks)
+
+    # -- static particles: structures, cover (cover removed where a structure stands) --
+    struct = StructureParticles.concatenate(parts) if parts else None
+    if struct is not None and struct.n:
+        static_pos.insert(0, struct.position)
+        static_kind.insert(0, struct.kind.astype(np.int8))
+        static_depth.insert(0, struct.depth)
+        owner = np.concatenate([np.full(p.n, i, np.int32) for i, p in zip(ids, parts, strict=True)])
+        static_struct.insert(0, owner)
+    if static_pos:
+        sp = np.concatenate(static_pos)
+        sk = np.concatenate(static_kind)
+        sd = np.concatenate(static_depth)
+        ss = np.concatenate(static_struct)
+        if struct is not None and struct.n and np.any(sk == Kind.ERODIBLE):
+            cov = sk == Kind.ERODIBLE
+            hit = np.zeros(sp.shape[0], bool)
+            hit[cov] = _near(struct.position, sp[cov], 0.75 * l0)
+            sp, sk, sd, ss = sp[~hit], sk[~hit], sd[~hit], ss[~hit]
+    else:
+        sp = np.zeros((0, dim))
+        sk = np.zeros(0, np.int8)
+        sd = np.zeros(0)
+        ss = np.zeros(0, np.int32)
+
+    exclude = struct.position if struct is not None and struct.n else None
+    walls = TerrainWalls(
+        lattice,
+        layers,
+        s.numerics.wall_layers,
+        margin,
+        tile_cells=s.domain.tile_cells,
+        periodic_width=(surface.extent()[3] if "y" in s.domain.periodic else 0.0),
+        structure_of=structure_of if dams else None,
+        exclude=exclude,
+    )
+    grid = _output_grid(s, surface, dem)
+    path = _path(s, fluid, lattice, dim)
+    top = float(fluid[:, -1].max())
+    gates = _gates(s)
+    names = [st.name for st in s.structures]
+    geo = TerrainGeometry(
+        surface=surface,
+        lattice=lattice,
+        walls=walls,
+        fluid=fluid,
+        static=sp,
+        static_kind=sk,
+        static_depth=sd,
+        static_structure=ss,
+        structure_names=names,
+        gates=gates,
+        grid=grid,
+        crs=crs,
+        path=path,
+        release_polygons=release_outlines,
+        structure_outlines=outlines,
+        warnings=notes,
+        release_top=top,
+    )
+    geo.release_start = float(path_coordinate(path, fluid[np.argmax(fluid[:, -1])][None, :-1])[0])
+    for note in notes:
+        log.warning(note)
+    return geo
+
+
+def _plan_of(position, lattice, layers, dim):
+    """Plan points of layered particles (their column's foot), approximately: the
+    particle position minus its normal offset — for filtering by polygons the particle's
+    own plan position is close enough (offset < layers·l0·sinθ)."""
+    return (
+        position[:, : dim - 1]
+        if dim == 3
+        else np.column_stack([position[:, 0], np.zeros(len(position))])
+    )
+
+
+def _plan_of_fluid(pts, lattice, dim):
+    return _plan_of(pts, lattice, 0, dim)
+
+
+def _layer_fill(lattice, lo, hi, first, last, cover_polys, cover_layers, s) -> np.ndarray:
+    """Release layers first..last above the bed; where the cover lies they start above it."""
+    if last >= 10**6:  # a box: as many layers as fit below its top
+        span = float(np.nanmax(lattice.h) - np.nanmin(lattice.h)) + 1.0
+        last = int(np.ceil(span / lattice.spacing)) + 1
+        last = min(last, 4000)
+    if cover_layers == 0:
+        return lattice.layers(lo, hi, first, last, above=True).position
+    bare = lattice.layers(lo, hi, first, last, above=True)
+    covered = lattice.layers(lo, hi, first + cover_layers, last + cover_layers, above=True)
+    plan_b = _plan_of(bare.position, lattice, 0, lattice.dim)
+    plan_c = _plan_of(covered.position, lattice, 0, lattice.dim)
+    if cover_polys:
+        in_b = _inside(cover_polys, plan_b)
+        in_c = _inside(cover_polys, plan_c)
+    else:
+        e = s.erodible
+        if e.x_m is not None:
+            in_b = (plan_b[:, 0] >= e.x_m[0]) & (plan_b[:, 0] < e.x_m[1])
+            in_c = (plan_c[:, 0] >= e.x_m[0]) & (plan_c[:, 0] < e.x_m[1])
+        else:
+            in_b = np.ones(plan_b.shape[0], bool)
+            in_c = np.ones(plan_c.shape[0], bool)
+    return np.concatenate([bare.position[~in_b], covered.position[in_c]])
+
+
+def _check_inside(poly, surface: Surface, dem: Raster | None, where: str) -> None:
+    xmin, xmax, ymin, ymax = surface.extent()
+    if not box(xmin, ymin, xmax, ymax).contains(poly):
+        b = [round(v, 3) for v in poly.bounds]
+        raise ScenarioError(
+            f"{where}: the release polygon {b} is not inside the terrain "
+            f"[{xmin:.3f}, {ymin:.3f}, {xmax:.3f}, {ymax:.3f}] m"
+        )
+    if dem is not None:
+        pts = np.asarray(poly.exterior.coords)[:, :2]
+        inner = shapely.points(pts)
+        del inner
+        xs = np.linspace(poly.bounds[0], poly.bounds[2], 40)
+        ys = np.linspace(poly.bounds[1], poly.bounds[3], 40)
+        xx, yy = np.meshgrid(xs, ys)
+        inside = shapely.contains_xy(poly, xx.ravel(), yy.ravel())
+        h = surface.height(xx.ravel()[inside], yy.ravel()[inside])
+        if np.any(~np.isfinite(h)):
+            raise ScenarioError(
+                f"{where}: part of the release lies over no-data cells of the DEM "
+                f"({int(np.sum(~np.isfinite(h)))} of {h.size} sample points)"
+            )
+
+
+def _near(a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
+    """For each point of b, whether a point of a lies within radius."""
+    if a.shape[0] == 0 or b.shape[0] == 0:
+        return np.zeros(b.shape[0], bool)
+    d, _ = cKDTree(a).query(b, k=1, distance_upper_bound=radius)
+    return np.isfinite(d)
+
+
+def _overlaps(a: np.ndarray, b: np.ndarray, radius: float) -> bool:
+    return bool(_near(a, b, radius).any())
+
+
+def _gates(s: Scenario) -> list[GateLine]:
+    out = []
+    for g in s.gates:
+        if s.dimension == 2:
+            out.append(GateLine.at_x(g.name, g.x_m))
+        else:
+            out.append(GateLine(g.name, np.asarray(g.line_m, float)))
+    return out
+
+
+def _path(s: Scenario, fluid: np.ndarray, lattice: SurfaceLattice, dim: int) -> np.ndarray:
+    """The path polyline (plan): given, from a file, or made (docs/terrain.md)."""
+    if s.output.path_m:
+        return np.asarray(s.output.path_m, float)[:, : dim - 1]
+    if s.output.path_file:
+        features, _ = read_features(s.output.path_file)
+        lines = [f.geometry for f in features if isinstance(f.geometry, LineString)]
+        if not lines:
+            raise ScenarioError(f"output.path_file: {s.output.path_file} holds no line")
+        return np.asarray(lines[0].coords, float)[:, :2]
+    xmin, xmax, ymin, ymax = lattice.surface.extent()
+    if dim == 2:
+        return np.array([[xmin], [xmax]])
+    if s.domain.surface.kind != "dem":
+        yc = float(np.median(fluid[:, 1]))
+        return np.array([[xmin, yc], [xmax, yc]])
+    return steepest_descent(lattice, fluid[np.argmax(fluid[:, -1]), :2])
+
+
+def steepest_descent(
+    lattice: SurfaceLattice, start: np.ndarray, max_points: int = 5000
+) -> np.ndarray:
+    """Plan polyline down the steepest descent of the bed from ``start`` (steps of one
+    grid cell), stopping where the slope falls below 1° or the data ends."""
+    step = lattice.grid_step
+    pts = [np.asarray(start, float)]
+    p = pts[0].copy()
+    for _ in range(max_points):
+        n = lattice.normal(p[:1], p[1:2])[0]
+        g = -n[:2] / max(n[2], 1e-9)  # ∇h
+        slope = np.hypot(*g)
+        if not np.isfinite(slope) or slope < np.tan(np.radians(1.0)):
+            break
+        p = p - step * g / slope
+        h = lattice.surface.height(p[:1], p[1:2])
+        if not np.isfinite(h[0]):
+            break
+        pts.append(p.copy())
+    return np.asarray(pts)
+
+
+def path_coordinate(path: np.ndarray, plan: np.ndarray) -> np.ndarray:
+    """Distance (m) along the plan polyline ``path`` of each point's projection onto it
+    (the nearest point of the nearest of the two segments at the nearest vertex)."""
+    if path.shape[1] == 1:
+        return plan[:, 0] - path[0, 0]
+    seg = np.diff(path, axis=0)
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    start = np.concatenate([[0.0], np.cumsum(length)])
+    if path.shape[0] == 2:
+        candidates = np.zeros((plan.shape[0], 1), dtype=np.int64)
+    else:
+        _, v = cKDTree(path).query(plan, k=1)
+        candidates = np.stack([np.maximum(v - 1, 0), np.minimum(v, seg.shape[0] - 1)], axis=1)
+    best_d = np.full(plan.shape[0], np.inf)
+    best_s = np.zeros(plan.shape[0])
+    for c in range(candidates.shape[1]):
+        k = candidates[:, c]
+        a = path[k]
+        d = seg[k]
+        l2 = np.maximum((d * d).sum(axis=1), 1e-300)
+        t = ((plan - a) * d).sum(axis=1) / l2
+        first, last = k == 0, k == seg.shape[0] - 1
+        t = np.where(first, np.minimum(t, 1.0), t)  # before the start: negative distance
+        t = np.where(last, np.maximum(t, 0.0), t)  # beyond the end: keeps growing
+        t = np.where(~first & ~last, np.clip(t, 0.0, 1.0), t)
+        foot = a + t[:, None] * d
+        dist = np.hypot(*(plan - foot).T)
+        better = dist < best_d
+        best_d = np.where(better, dist, best_d)
+        best_s = np.where(better, start[k] + t * length[k], best_s)
+    return best_s
