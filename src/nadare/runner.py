@@ -112,6 +112,11 @@ def _run_settings(s: Scenario, geo) -> RunSettings:
     l0 = s.numerics.spacing_m
     lo, hi = geo.walls.bounds()
     margin = geo.layers * l0
+    if geo.terrain is not None:
+        # Particles that leave the terrain in plan are removed by the TerrainBoundary
+        # before the next step; only the vertical bounds stay a failure.
+        lo[:-1] -= 1e6
+        hi[:-1] += 1e6
     lo = lo - margin
     hi = hi + margin
     axis = {"x": 0, "y": 1}[s.output.flow_axis]
@@ -234,6 +239,8 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
             sim.time, sim.step = float(meta["time"]), int(meta["step"])
             stepper.steps_done = int(meta["steps_done"])
             sim.totals = Totals.from_dict(meta["totals"])
+            for b in boundaries:
+                b.lost = sim.totals.lost
             sim.wall_time = float(meta["wall_time"])
             for w in writers:
                 w.schedule.fired(sim.time)
@@ -303,6 +310,7 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
             "fluid": p.count(Kind.FLUID),
             "wall": p.count(Kind.WALL),
             "dummy": p.count(Kind.DUMMY),
+            "lost": tot.lost,
         },
         "timings_s": tot.timings,
         "us_per_particle_step": per,

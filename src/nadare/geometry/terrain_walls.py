@@ -20,14 +20,17 @@ particles themselves (checkpoints need no extra state).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
+import shapely
 
 from nadare.geometry.terrain import Surface
 from nadare.state import Kind, Particles
+
+log = logging.getLogger("nadare")
 
 #: Bit set in the id of every terrain wall particle.
 TERRAIN_ID_FLAG = np.int64(1) << np.int64(61)
@@ -272,8 +275,7 @@ class TerrainWalls:
     ``wall_layers`` are WALL. ``structure_of(x, y) -> int32`` tags wall particles that
     belong to a structure (a dam's footprint), −1 elsewhere. ``periodic_width`` > 0: y is
     periodic with that length (one tile spans it). ``margin`` (m): tiles within it of a
-    fluid particle are present. ``exclude``: structure particles (m, dim); terrain
-    particles closer than 0.75 l0 to one are left out.
+    fluid particle are present.
     """
 
     lattice: SurfaceLattice
@@ -283,7 +285,7 @@ class TerrainWalls:
     tile_cells: int = 8
     periodic_width: float = 0.0
     structure_of: Callable | None = None
-    exclude: np.ndarray | None = None
+    exclude: object = None  # plan footprint (shapely) where the terrain is left out
     tiles: dict[int, Tile] = field(default_factory=dict)
     rebuilds: int = 0
 
@@ -351,12 +353,10 @@ class TerrainWalls:
                 lo.append(max(j * t, ymin))
                 hi.append(min((j + 1) * t, ymax + 1e-9))
         lay = self.lattice.layers(np.array(lo), np.array(hi), 1, self.layers, above=False)
-        if self.exclude is not None and self.exclude.shape[0] and lay.position.shape[0]:
-            # Structures reach below the surface: their particles replace the terrain's.
-            d, _ = cKDTree(self.exclude).query(
-                lay.position, k=1, distance_upper_bound=0.75 * self.spacing
-            )
-            keep = ~np.isfinite(d)
+        if self.exclude is not None and lay.position.shape[0]:
+            # Inside a guide wall's body its own particles replace the terrain's.
+            y = lay.position[:, 1] if self.dim == 3 else np.zeros(lay.position.shape[0])
+            keep = ~shapely.contains_xy(self.exclude, lay.position[:, 0], y)
             lay = Layered(lay.position[keep], lay.distance[keep], lay.layer[keep])
         n = lay.position.shape[0]
         if n >= 1 << _LOCAL_BITS:
@@ -460,15 +460,48 @@ def _extra(particles: Particles, key: str, keep: np.ndarray, fill) -> np.ndarray
 
 @dataclass
 class TerrainBoundary:
-    """The terrain as seen by the time loop: walls follow the flow (``update``), and a
-    fluid particle more than ``leak_depth`` (m) below the bed or over no-data is a failure
-    (``check``)."""
+    """The terrain as seen by the time loop.
+
+    ``update`` (before a step): fluid particles that have left the terrain — outside its
+    plan extent or over no-data — are removed and counted in ``lost`` (AvaFrame, too,
+    drops particles that leave the DEM and reports the mass lost); then the walls are
+    brought to the tiles the flow needs. ``check`` (after a step): a fluid particle more
+    than ``leak_depth`` (m) below the bed is a failure (the wall leaked).
+    """
 
     walls: TerrainWalls
     leak_depth: float
+    lost: int = 0
+
+    def outside(self, particles: Particles) -> np.ndarray:
+        """Mask of fluid particles off the terrain (plan extent, no-data)."""
+        fluid = particles.kind == Kind.FLUID
+        pos = particles.position
+        dim = pos.shape[1]
+        xmin, xmax, ymin, ymax = self.walls.surface.extent()
+        off = (pos[:, 0] < xmin) | (pos[:, 0] > xmax)
+        if dim == 3 and self.walls.periodic_width <= 0:
+            off |= (pos[:, 1] < ymin) | (pos[:, 1] > ymax)
+        idx = np.flatnonzero(fluid & ~off)
+        h = self.walls.surface.height(pos[idx, 0], pos[idx, 1] if dim == 3 else None)
+        off[idx[~np.isfinite(h)]] = True
+        return fluid & off
 
     def update(self, particles: Particles) -> bool:
-        return self.walls.update(particles)
+        gone = self.outside(particles)
+        removed = int(gone.sum())
+        if removed:
+            keep_particles(particles, ~gone)
+            first = self.lost == 0
+            self.lost += removed
+            (log.warning if first else log.debug)(
+                "%d fluid particles left the terrain (outside its extent or over no-data) "
+                "and were removed; %d lost so far",
+                removed,
+                self.lost,
+            )
+        changed = self.walls.update(particles)
+        return changed or removed > 0
 
     def check(self, particles: Particles) -> str | None:
         fluid = np.flatnonzero(particles.kind == Kind.FLUID)
@@ -477,14 +510,7 @@ class TerrainBoundary:
         pos = particles.position[fluid]
         dim = pos.shape[1]
         h = self.walls.surface.height(pos[:, 0], pos[:, 1] if dim == 3 else None)
-        nodata = ~np.isfinite(h)
-        if nodata.any():
-            i = int(np.flatnonzero(nodata)[0])
-            return (
-                f"{int(nodata.sum())} fluid particles reached the edge of the terrain's data "
-                f"(first: id {int(particles.id[fluid[i]])} at {np.round(pos[i], 3).tolist()} m)"
-            )
-        below = pos[:, -1] < h - self.leak_depth
+        below = np.isfinite(h) & (pos[:, -1] < h - self.leak_depth)
         if below.any():
             i = int(np.flatnonzero(below)[0])
             return (
@@ -493,3 +519,14 @@ class TerrainBoundary:
                 f"at {np.round(pos[i], 3).tolist()} m, bed at {h[i]:.3f} m)"
             )
         return None
+
+
+def keep_particles(particles: Particles, keep: np.ndarray) -> None:
+    """Drop the particles where ``keep`` is False (every per-particle array)."""
+    particles.position = np.ascontiguousarray(particles.position[keep])
+    particles.velocity = np.ascontiguousarray(particles.velocity[keep])
+    particles.pressure = np.ascontiguousarray(particles.pressure[keep])
+    particles.kind = np.ascontiguousarray(particles.kind[keep])
+    particles.id = np.ascontiguousarray(particles.id[keep])
+    for key, value in particles.extra.items():
+        particles.extra[key] = np.ascontiguousarray(value[keep])

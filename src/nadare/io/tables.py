@@ -26,8 +26,8 @@ class CsvTable:
 
 
 def _fmt(value) -> str:
-    if isinstance(value, float):
-        return repr(value)
+    if isinstance(value, float):  # np.float64 too: repr of the plain float
+        return repr(float(value))
     return str(value)
 
 

@@ -3,8 +3,8 @@ structures.csv, flow extent GeoJSON, maps; and the path diagnostics of timeserie
 (front position and speed along the path, travel angle).
 
 Peak fields (AvaFrame / RAMMS convention), updated after every step on the output grid:
-``pft`` peak flow thickness (m) = max over time of the fluid volume in a cell divided by
-the cell's plan area; ``pfv`` peak flow velocity (m/s) = max |u| of the particles in the
+``pft`` peak flow thickness (m), normal to the slope = max over time of the fluid volume
+in a cell divided by the cell's surface area (plan area / cosθ); ``pfv`` peak flow velocity (m/s) = max |u| of the particles in the
 cell; ``ppr`` peak pressure (kPa) = max ρ|u|²/1000. ``deposit`` is the flow thickness at
 the end of the run.
 """
@@ -64,7 +64,13 @@ class TerrainWriter:
         self.pfv = np.zeros(shape)
         self.ppr = np.zeros(shape)
         dx, dy = grid.cell_size
-        self.cell_area = dx * dy if self.dim == 3 else dx
+        # Thickness normal to the slope (AvaFrame's convention): volume over the cell's
+        # surface area = volume / plan area · cosθ, θ the slope of the bed in the cell.
+        xc, yc = np.meshgrid(grid.x_centers, grid.y_centers)
+        lat = terrain.lattice
+        nz = lat.normal(xc.ravel(), yc.ravel() if self.dim == 3 else None)[:, -1]
+        cos = np.nan_to_num(nz.reshape(xc.shape), nan=1.0)
+        self.cell_area = (dx * dy if self.dim == 3 else dx) / cos
         self.gates = GateCounter(terrain.gates, self.volume, self.dim) if terrain.gates else None
         self.prev: tuple[np.ndarray, np.ndarray] | None = None
         names = terrain.structure_names

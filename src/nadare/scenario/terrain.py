@@ -233,17 +233,24 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
     # -- structures -------------------------------------------------------------------
     parts: list[StructureParticles] = []
     outlines: list = []
+    footprints: list = []
     ids: list[int] = []
     for i, solid in solids:
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 if isinstance(solid, PileRow):
-                    p = solid.particles(l0, height, layers * l0, s.numerics.wall_layers)
+                    # Structures stand on the intact terrain (no particles below ground):
+                    # cutting the bed under a footprint leaves porous corners at its faces.
+                    p = solid.particles(l0, height, 0.0, s.numerics.wall_layers)
                     outlines.extend(solid.footprints())
                 else:
+                    # A guide wall reaches below ground and the terrain inside its body is
+                    # left out, so the corner at its foot is closed (the face is vertical
+                    # and across-slope layers are not slanted there).
                     p = solid.particles(l0, height, layers * l0, layers, s.numerics.wall_layers)
                     outlines.append(LineString(solid.line))
+                    footprints.append(solid.footprint(l0, layers))
             for w in caught:
                 notes.append(f"structures[{i}] ({s.structures[i].name}): {w.message}")
         except (StructureError, ValueError) as exc:
@@ -384,7 +391,6 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
         sd = np.zeros(0)
         ss = np.zeros(0, np.int32)
 
-    exclude = struct.position if struct is not None and struct.n else None
     walls = TerrainWalls(
         lattice,
         layers,
@@ -393,12 +399,12 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
         tile_cells=s.domain.tile_cells,
         periodic_width=(surface.extent()[3] if "y" in s.domain.periodic else 0.0),
         structure_of=structure_of if dams else None,
-        exclude=exclude,
+        exclude=_prepared(footprints),
     )
     grid = _output_grid(s, surface, dem)
     path = _path(s, fluid, lattice, dim)
     top = float(fluid[:, -1].max())
-    gates = _gates(s)
+    gates = _gates(s, fluid)
     names = [st.name for st in s.structures]
     geo = TerrainGeometry(
         surface=surface,
@@ -423,6 +429,14 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
     for note in notes:
         log.warning(note)
     return geo
+
+
+def _prepared(geoms: list):
+    if not geoms:
+        return None
+    g = shapely.union_all(geoms)
+    shapely.prepare(g)
+    return g
 
 
 def _plan_of(position, lattice, layers, dim):
@@ -502,13 +516,21 @@ def _overlaps(a: np.ndarray, b: np.ndarray, radius: float) -> bool:
     return bool(_near(a, b, radius).any())
 
 
-def _gates(s: Scenario) -> list[GateLine]:
+def _gates(s: Scenario, fluid: np.ndarray) -> list[GateLine]:
+    """Gate lines, oriented so that the release lies upstream (a particle counts when it
+    crosses away from the release side, whichever way the line was drawn)."""
     out = []
     for g in s.gates:
         if s.dimension == 2:
             out.append(GateLine.at_x(g.name, g.x_m))
-        else:
-            out.append(GateLine(g.name, np.asarray(g.line_m, float)))
+            continue
+        line = np.asarray(g.line_m, float)
+        a, b = line
+        c = fluid[:, :2].mean(axis=0)
+        side = (b[1] - a[1]) * (c[0] - a[0]) - (b[0] - a[0]) * (c[1] - a[1])
+        if side > 0:  # the release is on the counting (downstream) side: flip
+            line = line[::-1].copy()
+        out.append(GateLine(g.name, line))
     return out
 
 

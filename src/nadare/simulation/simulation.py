@@ -82,6 +82,7 @@ class Totals:
     particle_steps: int = 0
     viscous_iterations: int = 0
     viscosity_capped: int = 0
+    lost: int = 0
     timings: dict[str, float] = field(default_factory=dict)
     density_ratio_first: float = float("nan")
     density_ratio_last: float = float("nan")
@@ -137,7 +138,7 @@ class Simulation:
         self.dt = 0.0
         self.totals = Totals()
         self.last_info = StepInfo()
-        self.fluid_count = particles.count(Kind.FLUID)
+        self.fluid_count = particles.count(Kind.FLUID)  # less the particles lost
         self.status = "created"
         self.reason = ""
         self.failure: SimulationFailed | None = None
@@ -276,6 +277,10 @@ class Simulation:
                 for b in self.boundaries:
                     if b.update(self.particles):
                         self.stepper.request_reorder()
+                lost = sum(getattr(b, "lost", 0) for b in self.boundaries)
+                if lost != self.totals.lost:
+                    self.fluid_count -= lost - self.totals.lost
+                    self.totals.lost = lost
                 self.last_info = self.stepper.advance(self.particles, self.dt)
                 self.time += self.dt
                 self.step += 1
