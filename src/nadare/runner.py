@@ -190,11 +190,18 @@ def resume(
     return _execute(s, geo, particles, results, threads, max_steps, quiet, progress, meta)
 
 
+#: Below this many particles a run uses one thread unless --threads says otherwise.
+SMALL_RUN_PARTICLES = 8000
+
+
 def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, meta) -> Path:
     import numba
 
-    if threads:
-        numba.set_num_threads(int(threads))
+    if not threads and particles.n < SMALL_RUN_PARTICLES:
+        # Small runs: a parallel region costs more than it saves, and a busy second core
+        # makes numba's barriers stall (measured 100× slower on a shared 2-core machine).
+        threads = 1
+    numba.set_num_threads(int(threads) if threads else numba.config.NUMBA_NUM_THREADS)
     handler = _setup_logging(results, quiet)
     try:
         stepper = build_step(s, geo)

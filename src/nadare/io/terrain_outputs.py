@@ -4,9 +4,9 @@ structures.csv, flow extent GeoJSON, maps; and the path diagnostics of timeserie
 
 Peak fields (AvaFrame / RAMMS convention), updated after every step on the output grid:
 ``pft`` peak flow thickness (m), normal to the slope = max over time of the fluid volume
-in a cell divided by the cell's surface area (plan area / cosθ); ``pfv`` peak flow velocity (m/s) = max |u| of the particles in the
-cell; ``ppr`` peak pressure (kPa) = max ρ|u|²/1000. ``deposit`` is the flow thickness at
-the end of the run.
+in a cell divided by the cell's surface area (plan area / cosθ); ``pfv`` peak flow
+velocity (m/s) = max |u| of the particles in the cell; ``ppr`` peak pressure (kPa) =
+max ρ|u|²/1000. ``deposit`` is the flow thickness at the end of the run.
 """
 
 from __future__ import annotations

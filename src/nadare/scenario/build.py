@@ -266,6 +266,13 @@ def build_step(s: Scenario, geo: Geometry) -> SemiImplicitStep:
                     f"domain.surface.width_m = {width} m is periodic but not a whole multiple "
                     f"of numerics.spacing_m = {s.numerics.spacing_m} m"
                 )
+            radius = max(s.numerics.re_density, s.re_laplacian) + 0.5
+            if width < 2 * radius * s.numerics.spacing_m:
+                raise ScenarioError(
+                    f"domain.surface.width_m = {width} m is too narrow to be periodic: it "
+                    f"must exceed {2 * radius * s.numerics.spacing_m:.4g} m (twice the "
+                    "Laplacian radius)"
+                )
             period[1] = width
     settings = StepSettings(
         density=s.material.density_kg_m3,

@@ -113,9 +113,31 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
     data = apply_overrides(data, overrides or [], source)
     try:
-        return Scenario.model_validate(data)
+        scenario = Scenario.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(_format_error(exc, source)) from None
+    base = path.parent if path.is_file() else Path(str(resources.files("nadare.scenario")))
+    return _absolute_paths(scenario, base / "builtin" if not path.is_file() else base)
+
+
+#: Scenario fields that name files; relative paths are relative to the scenario file.
+PATH_FIELDS = ("path", "file", "path_file")
+
+
+def _absolute_paths(model: BaseModel, base: Path) -> BaseModel:
+    """Make every file path in the scenario absolute (relative to ``base``), so that the
+    resolved scenario saved with the results still points at the inputs."""
+    for name in type(model).model_fields:
+        value = getattr(model, name)
+        if name in PATH_FIELDS and isinstance(value, str) and not Path(value).is_absolute():
+            setattr(model, name, str((base / value).resolve()))
+        elif isinstance(value, BaseModel):
+            _absolute_paths(value, base)
+        elif isinstance(value, list):
+            for item in value:
+                if isinstance(item, BaseModel):
+                    _absolute_paths(item, base)
+    return model
 
 
 def resolved_toml(scenario: Scenario) -> str:

@@ -306,7 +306,7 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
     release_pairs = []
     for i, r in enumerate(s.release):
         if r.kind == "layer" and (r.file or r.coordinates_m):
-            pairs, rcrs, src = _polygons(r, "release")
+            pairs, rcrs, src = _polygons(r, f"release[{i}]")
             if r.file:
                 files_crs.append((src, rcrs))
             release_pairs.append((i, pairs))

@@ -1,0 +1,114 @@
+"""Inputs the terrain tests write themselves: small DEMs, shapefiles, GeoJSON, scenarios."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import rasterio
+import shapefile
+import tomli_w
+from rasterio.transform import from_origin
+
+UTM = "EPSG:32633"
+
+
+def plane_dem(
+    path: Path,
+    slope_deg: float,
+    length: float,
+    width: float,
+    cell: float,
+    crs: str | None = UTM,
+    origin=(0.0, 0.0),
+    nodata_box=None,
+) -> Path:
+    """A plane falling along +x, h = tanθ (length − x), cell centres from the origin
+    to (length, width); optional no-data box (xmin, ymin, xmax, ymax)."""
+    cols = int(round(length / cell)) + 1
+    rows = int(round(width / cell)) + 1
+    x0, y0 = origin
+    xc = x0 + np.arange(cols) * cell
+    yc = y0 + (rows - 1 - np.arange(rows)) * cell  # row 0 = north
+    z = np.repeat((np.tan(np.radians(slope_deg)) * (x0 + length - xc))[None, :], rows, axis=0)
+    if nodata_box is not None:
+        xx, yy = np.meshgrid(xc, yc)
+        a, b, c, d = nodata_box
+        z[(xx >= a) & (xx <= c) & (yy >= b) & (yy <= d)] = -9999.0
+    transform = from_origin(x0 - cell / 2, y0 + (rows - 1) * cell + cell / 2, cell, cell)
+    path = Path(path)
+    if path.suffix == ".asc":
+        with rasterio.open(
+            path,
+            "w",
+            driver="AAIGrid",
+            height=rows,
+            width=cols,
+            count=1,
+            dtype="float64",
+            crs=crs,
+            transform=transform,
+            nodata=-9999.0,
+        ) as ds:
+            ds.write(z, 1)
+    else:
+        with rasterio.open(
+            path,
+            "w",
+            driver="GTiff",
+            height=rows,
+            width=cols,
+            count=1,
+            dtype="float64",
+            crs=crs,
+            transform=transform,
+            nodata=-9999.0,
+        ) as ds:
+            ds.write(z, 1)
+    return path
+
+
+def polygon_shapefile(path: Path, polygons, thickness=None, crs: str | None = UTM) -> Path:
+    """A polygon shapefile (with a .prj when crs is given); thickness per feature or None."""
+    path = Path(path)
+    with shapefile.Writer(str(path.with_suffix("")), shapeType=shapefile.POLYGON) as w:
+        w.field("name", "C")
+        if thickness is not None:
+            w.field("thickness", "N", decimal=3)
+        for i, poly in enumerate(polygons):
+            ring = [list(map(float, p)) for p in poly]
+            if ring[0] != ring[-1]:
+                ring.append(ring[0])
+            w.poly([ring[::-1]])  # shapefile outer rings are clockwise
+            if thickness is not None:
+                w.record(f"rel{i}", thickness[i])
+            else:
+                w.record(f"rel{i}")
+    if crs is not None:
+        path.with_suffix(".prj").write_text(rasterio.crs.CRS.from_string(crs).to_wkt())
+    return path.with_suffix(".shp")
+
+
+def polygon_geojson(path: Path, polygons, thickness, crs: str = UTM) -> Path:
+    feats = [
+        {
+            "type": "Feature",
+            "properties": {"thickness": t},
+            "geometry": {"type": "Polygon", "coordinates": [list(map(list, p)) + [list(p[0])]]},
+        }
+        for p, t in zip(polygons, thickness, strict=True)
+    ]
+    code = crs.split(":")[1]
+    data = {
+        "type": "FeatureCollection",
+        "crs": {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{code}"}},
+        "features": feats,
+    }
+    Path(path).write_text(json.dumps(data))
+    return Path(path)
+
+
+def write_scenario(path: Path, data: dict) -> Path:
+    Path(path).write_text(tomli_w.dumps(data))
+    return Path(path)

@@ -1,0 +1,204 @@
+"""Terrain: surface-fitted walls, film flow on a DEM, a 60° slope, walls that follow the
+flow, and output rasters on the DEM's grid. Inputs are written by the tests themselves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import rasterio
+from scipy.spatial import cKDTree
+from terrain_inputs import plane_dem, polygon_shapefile, write_scenario
+
+from helpers import run_json
+from nadare.geometry.terrain import InclinedPlane, PlaneToRunout
+from nadare.geometry.terrain_walls import TERRAIN_ID_FLAG, SurfaceLattice
+from nadare.io.checkpoint import read_checkpoint
+from nadare.io.gis import same_crs
+from nadare.operators.kernel import reference_values
+from nadare.operators.mps import number_density
+from nadare.operators.neighbors import build_neighbor_list
+from nadare.runner import run
+from nadare.scenario.build import build_geometry, build_particles, resolve
+from nadare.scenario.load import load_scenario
+from nadare.state import Kind
+
+G = 9.81
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("slope", [0.0, 10.0, 30.0, 42.0, 60.0])
+def test_layers_are_a_rotated_lattice_on_planes(dim, slope):
+    """On a plane the surface-fitted layers are the lattice rotated onto the slope: every
+    nearest-neighbour distance is l0, the first wall layer lies l0/2 below the surface,
+    and interior fluid particles have exactly the lattice number density n0 (no staircase)."""
+    l0 = 0.1
+    surface = InclinedPlane(slope, 3.0, 1.0)
+    lat = SurfaceLattice(surface, l0, dim, l0 / 2)
+    lo, hi = np.zeros(dim - 1), np.array([3.0, 1.0][: dim - 1])
+    wall = lat.layers(lo, hi, 1, 4, above=False)
+    fluid = lat.layers(lo, hi, 1, 6, above=True)
+    pts = np.concatenate([fluid.position, wall.position])
+    nn = cKDTree(pts).query(pts, k=2)[0][:, 1]
+    assert np.allclose(nn, l0, rtol=1e-6)
+    y = wall.position[:, 1] if dim == 3 else None
+    depth = (surface.height(wall.position[:, 0], y) - wall.position[:, -1]) * np.cos(
+        np.radians(slope)
+    )
+    assert np.allclose(depth[wall.layer == 1], 0.5 * l0, atol=1e-9)
+    ref = reference_values(l0, dim, 2.1 * l0, (4.0 if dim == 2 else 3.1) * l0)
+    nb = build_neighbor_list(pts, 2.2 * l0, None)
+    n, _ = number_density(pts, nb.offset, nb.index, nb.period, ref.re_density)
+    x = fluid.position[:, 0]
+    inner = (x > 1.0) & (x < 2.0) & (fluid.layer <= 3)
+    if dim == 3:
+        inner &= (fluid.position[:, 1] > 0.3) & (fluid.position[:, 1] < 0.7)
+    assert np.allclose(n[: fluid.position.shape[0]][inner], ref.n0_density, rtol=1e-9)
+
+
+def film_scenario(dem, l0, h, width, nu, end):
+    return {
+        "name": "film",
+        "dimension": 3,
+        "material": {
+            "rheology": "newtonian",
+            "density_kg_m3": 1000.0,
+            "viscosity_m2_s": nu,
+            "wall_viscosity_m2_s": nu,
+        },
+        "domain": {
+            "kind": "terrain",
+            "periodic": ["y"],
+            "surface": {"kind": "dem", "path": str(dem)},
+        },
+        "release": [{"kind": "layer", "x_m": [1.0, 7.0], "y_m": [0.0, width], "thickness_m": h}],
+        "numerics": {"spacing_m": l0, "end_time_s": end, "max_dt_s": 0.01},
+        "output": {"snapshot_interval_s": 10.0, "timeseries_interval_s": 0.1, "figures": False},
+    }
+
+
+def test_film_velocity_on_a_30_degree_dem(tmp_path):
+    """A Newtonian layer on a 30° plane given as a GeoTIFF DEM (periodic across the
+    slope) reaches the film velocity U = g sinθ h²/(3ν) (Nusselt film, e.g. Bird, Stewart
+    & Lightfoot 2002 §2.2) within 5 %: mean velocity of the particles within ±1 m of the
+    sheet's middle, h from their volume per unit area, at t = 8 relaxation times
+    (τ = 4h²/(π²ν)), before the ends of the finite sheet reach the middle."""
+    l0, h, width, nu, theta = 0.1, 0.5, 0.8, 1.0, 30.0
+    tau = 4 * h * h / (np.pi**2 * nu)
+    dem = plane_dem(tmp_path / "plane.tif", theta, 12.0, width, 0.2)
+    path = write_scenario(tmp_path / "film.toml", film_scenario(dem, l0, h, width, nu, 8 * tau))
+    out = run(path, out=tmp_path / "out", quiet=True, progress=False)
+    assert run_json(out)["status"] == "completed"
+    p, _ = read_checkpoint(out / "checkpoint.h5")
+    fluid = p.kind == Kind.FLUID
+    th = np.radians(theta)
+    along = np.array([np.cos(th), 0.0, -np.sin(th)])
+    s = p.position[fluid] @ along
+    u = p.velocity[fluid] @ along
+    middle = np.abs(s - np.median(s)) < 1.0
+    h_measured = middle.sum() * l0**3 / (2.0 * width)
+    film = G * np.sin(th) * h_measured**2 / (3 * nu)
+    assert abs(h_measured - h) < 0.05 * h
+    assert u[middle].mean() == pytest.approx(film, rel=0.05)
+
+
+def test_sixty_degree_slope_never_below_the_terrain(tmp_path):
+    """Fluid released on a 60° analytic slope that turns into a flat runout stays above
+    the bed at every step (the run's leak check, 1 l0 below the bed, would stop it) and
+    at the end no particle centre lies below the surface."""
+    sc = {
+        "name": "slope60",
+        "dimension": 2,
+        "material": {"rheology": "newtonian", "density_kg_m3": 1000.0, "viscosity_m2_s": 0.05},
+        "domain": {
+            "kind": "terrain",
+            "surface": {
+                "kind": "plane-runout",
+                "slope_deg": 60.0,
+                "slope_length_m": 2.0,
+                "runout_length_m": 4.0,
+                "transition_radius_m": 0.5,
+            },
+        },
+        "release": [{"kind": "layer", "x_m": [0.2, 1.0], "thickness_m": 0.3}],
+        "numerics": {"spacing_m": 0.05, "end_time_s": 1.2, "max_dt_s": 0.005},
+        "output": {"snapshot_interval_s": 10.0, "figures": False},
+    }
+    out = run(
+        write_scenario(tmp_path / "s.toml", sc), out=tmp_path / "out", quiet=True, progress=False
+    )
+    summary = run_json(out)
+    assert summary["status"] == "completed", summary["reason"]
+    p, _ = read_checkpoint(out / "checkpoint.h5")
+    fluid = p.kind == Kind.FLUID
+    surface = PlaneToRunout(60.0, 2.0, 4.0, 0.5)
+    x = p.position[fluid]
+    assert x[:, 0].max() > 2.0  # it did slide down onto the runout
+    assert np.all(x[:, 1] > surface.height(x[:, 0]))
+
+
+def test_terrain_walls_follow_the_flow_not_the_dem(tmp_path):
+    """The same release on a DEM of 4× the area gets exactly the same particles: terrain
+    walls exist only in tiles near the fluid."""
+    counts = []
+    for k, (length, width) in enumerate([(40.0, 20.0), (80.0, 40.0)]):
+        dem = plane_dem(tmp_path / f"d{k}.tif", 30.0, length, width, 1.0)
+        sc = film_scenario(dem, 0.25, 0.5, 4.0, 1.0, 1.0)
+        sc["domain"]["periodic"] = []
+        sc["release"][0]["y_m"] = [2.0, 6.0]
+        s = resolve(load_scenario(write_scenario(tmp_path / f"s{k}.toml", sc)))
+        p = build_particles(s, build_geometry(s))
+        terrain = (p.id & TERRAIN_ID_FLAG) != 0
+        counts.append((p.count(Kind.FLUID), int(terrain.sum())))
+        far = p.position[terrain][:, 0].max()
+        assert far < 7.0 + 6.0  # release ends at x = 7 m; tiles reach a margin beyond
+    assert counts[0] == counts[1]
+
+
+def test_rasters_are_on_the_dem_grid(tmp_path):
+    """pft/pfv/ppr/deposit rasters have exactly the DEM's transform, CRS and shape, for a
+    GeoTIFF and for an ESRI ASCII grid with a .prj; a polygon release from a shapefile
+    with a thickness attribute."""
+    for suffix in (".tif", ".asc"):
+        dem = plane_dem(tmp_path / f"dem{suffix}", 35.0, 30.0, 12.0, 0.5, origin=(500.0, 1000.0))
+        if suffix == ".asc":
+            (tmp_path / "dem.prj").write_text(rasterio.crs.CRS.from_string("EPSG:32633").to_wkt())
+        rel = polygon_shapefile(
+            tmp_path / f"rel{suffix[1:]}.shp",
+            [[(502.0, 1004.0), (505.0, 1004.0), (505.0, 1007.0), (502.0, 1007.0)]],
+            thickness=[0.6],
+        )
+        sc = {
+            "name": "grid",
+            "dimension": 3,
+            "material": {"rheology": "bingham-dilatant", "wall_viscosity_m2_s": 0.0625},
+            "domain": {"kind": "terrain", "surface": {"kind": "dem", "path": str(dem)}},
+            "release": [{"kind": "layer", "file": str(rel)}],
+            "gates": [{"name": "g", "line_m": [[506.0, 1012.0], [506.0, 1000.0]]}],
+            "numerics": {"spacing_m": 0.3, "end_time_s": 0.5, "max_dt_s": 0.01},
+            "output": {"snapshot_interval_s": 1.0, "extent_times_s": [0.2]},
+        }
+        out = run(
+            write_scenario(tmp_path / f"g{suffix[1:]}.toml", sc),
+            out=tmp_path / f"out{suffix[1:]}",
+            quiet=True,
+            progress=False,
+            max_steps=8,
+        )
+        with rasterio.open(dem) as src:
+            transform, crs, shape = src.transform, src.crs, (src.height, src.width)
+        files = run_json(out)["terrain"]
+        for name in ("pft", "pfv", "ppr", "deposit"):
+            written = out / files[name]["file"]
+            assert written.suffix == suffix  # the DEM's format
+            with rasterio.open(written) as r:
+                assert r.transform == transform
+                assert same_crs(r.crs, crs)
+                assert (r.height, r.width) == shape
+                data = r.read(1, masked=True)
+            assert float(data.max()) > 0.0
+        assert (out / "figures" / "map_pft.png").stat().st_size > 0
+        # the release holds its volume: 3 m × 3 m in plan on 35°, 0.6 m normal thickness
+        volume = 9.0 / np.cos(np.radians(35.0)) * 0.6
+        fluid = run_json(out)["particles"]["fluid"]
+        assert fluid * 0.3**3 == pytest.approx(volume, rel=0.15)
+        assert (out / "gates.csv").exists()
