@@ -77,8 +77,9 @@ def validate(
         _fail(str(exc))
     typer.echo(f"{s.name}: valid ({s.dimension}D, l0 = {s.numerics.spacing_m} m)")
     typer.echo(
-        f"  particles: {e['fluid']} fluid, {e['wall']} wall, {e['dummy']} dummy "
-        f"({e['total']} total)"
+        f"  particles: {e['fluid']} fluid, {e['wall']} wall, {e['dummy']} dummy, "
+        f"{e['structure']} structure, {e['erodible']} erodible ({e['total']} total; terrain "
+        "walls: those near the release — more are made as the flow moves)"
     )
     typer.echo(f"  neighbours per particle: ~{e['neighbors_per_particle']}")
     typer.echo(f"  memory: ~{e['memory_bytes'] / 2**20:.0f} MiB")

@@ -14,7 +14,7 @@ import numpy as np
 from nadare import __version__
 from nadare.analysis.figures import plot_particles, plot_timeseries
 from nadare.geometry.terrain_walls import TerrainBoundary
-from nadare.io.checkpoint import read_checkpoint, write_checkpoint
+from nadare.io.checkpoint import read_checkpoint, read_state
 from nadare.io.results import (
     CheckpointWriter,
     ResultsDirectory,
@@ -221,6 +221,12 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
                 s.output.timeseries_interval_s,
                 append=meta is not None,
             )
+        checkpoints = CheckpointWriter(
+            results,
+            s.output.checkpoint_interval_s,
+            _meta,
+            terrain.state if terrain is not None else None,
+        )
         writers = [
             TimeseriesWriter(
                 results,
@@ -229,7 +235,7 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
                 extra_columns=PATH_COLUMNS if terrain is not None else None,
             ),
             snapshots,
-            CheckpointWriter(results, s.output.checkpoint_interval_s, _meta),
+            checkpoints,
         ]
         if terrain is not None:
             writers.insert(0, terrain)
@@ -248,6 +254,8 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
             sim.totals = Totals.from_dict(meta["totals"])
             for b in boundaries:
                 b.lost = sim.totals.lost
+            if terrain is not None:
+                terrain.restore(read_state(results.file("checkpoint.h5")))
             sim.wall_time = float(meta["wall_time"])
             for w in writers:
                 w.schedule.fired(sim.time)
@@ -269,7 +277,7 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
         if status == "completed":
             if not snapshots.entries or snapshots.entries[-1][0] < sim.time - 1e-12:
                 snapshots.write(sim, sim.row())
-            write_checkpoint(results.file("checkpoint.h5"), sim.particles, _meta(sim))
+            checkpoints.save(sim)
         if terrain is not None:
             sim.terrain_summary = terrain.finish(sim)
         sim.close()

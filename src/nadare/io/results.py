@@ -168,16 +168,29 @@ def read_pvd(path: Path) -> list[tuple[float, str]]:
 
 class CheckpointWriter:
     def __init__(
-        self, results: ResultsDirectory, interval: float, meta: Callable[[Any], dict[str, Any]]
+        self,
+        results: ResultsDirectory,
+        interval: float,
+        meta: Callable[[Any], dict[str, Any]],
+        state: Callable[[], dict[str, np.ndarray]] | None = None,
     ) -> None:
         self.results = results
         self.schedule = TimeInterval(interval)
         self.meta = meta
+        self.state = state
 
     def write(self, sim, row: dict[str, float]) -> None:
         if sim.step == 0:
             return
-        write_checkpoint(self.results.file("checkpoint.h5"), sim.particles, self.meta(sim))
+        self.save(sim)
+
+    def save(self, sim) -> None:
+        write_checkpoint(
+            self.results.file("checkpoint.h5"),
+            sim.particles,
+            self.meta(sim),
+            self.state() if self.state is not None else None,
+        )
 
     def close(self) -> None:
         pass

@@ -194,6 +194,40 @@ class TerrainWriter:
                 row[f"{n}_force"] = float(np.linalg.norm(self.force[k]))
             self.force_table.write(row)
 
+    # -- checkpoints ------------------------------------------------------------------
+    def state(self) -> dict[str, np.ndarray]:
+        """What a resumed run needs to continue the peak fields, gates and forces."""
+        out = {
+            "pft": self.pft,
+            "pfv": self.pfv,
+            "ppr": self.ppr,
+            "peak_force": self.peak_force,
+            "peak_time": self.peak_time,
+            "front": np.array(self.front),
+            "extent_times": np.array(self.extent_times, dtype=float),
+        }
+        if self.gates is not None:
+            for g in self.terrain.gates:
+                out[f"gates/{g.name}"] = self.gates.crossed_ids(g.name)
+        if self.prev is not None:
+            out["prev_ids"], out["prev_xy"] = self.prev
+        return out
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        if not state:
+            return
+        self.pft, self.pfv, self.ppr = state["pft"], state["pfv"], state["ppr"]
+        self.peak_force, self.peak_time = state["peak_force"], state["peak_time"]
+        self.front = tuple(float(v) for v in state["front"])
+        self.extent_times = [float(t) for t in state["extent_times"]]
+        if self.gates is not None:
+            for g in self.terrain.gates:
+                ids = state.get(f"gates/{g.name}")
+                if ids is not None:
+                    self.gates._crossed[g.name] = np.asarray(ids, dtype=np.int64)
+        if "prev_ids" in state:
+            self.prev = (state["prev_ids"], state["prev_xy"])
+
     # -- path diagnostics (timeseries.csv) -----------------------------------------------
     def path_row(self, sim) -> dict[str, float]:
         """front_s (m along the path from the release's top), its speed (m/s), the travel

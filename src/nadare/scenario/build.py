@@ -180,19 +180,30 @@ def estimate(s: Scenario) -> dict:
     """Particle counts, memory and run-time estimates without building the state."""
     geo = build_geometry(s)
     l0 = s.numerics.spacing_m
-    n = geo.fluid.shape[0] + geo.wall.shape[0]
+    kinds = [geo.wall_kind]
+    if geo.terrain is not None:
+        walls = geo.terrain.walls
+        kinds.append(walls.particles_of(walls.needed(geo.fluid)).kind)
+    kind = np.concatenate(kinds)
+    n = geo.fluid.shape[0] + kind.shape[0]
     radius = max(s.numerics.re_density, s.re_laplacian) + s.numerics.neighbor_skin
     pairs = lattice_offsets(l0, s.dimension, radius * l0).shape[0]
     bytes_per_particle = 8 * (6 * s.dimension + 14) + pairs * (4 + 4)
-    height = max(np.ptp(np.stack(release_box(r)), axis=0)[-1] for r in s.release)
+    if geo.terrain is not None:
+        lo, hi = geo.walls.bounds()
+        height = min(_domain_drop(s), hi[-1] - lo[-1])
+    else:
+        height = max(np.ptp(np.stack(release_box(r)), axis=0)[-1] for r in s.release)
     speed = max(np.sqrt(2 * abs(s.numerics.gravity_m_s2) * height), 1e-3)
     dt = min(s.numerics.max_dt_s, s.numerics.courant * l0 / speed)
     steps = int(np.ceil(s.numerics.end_time_s / dt))
     us_per_particle_step = COST_US_PER_PARTICLE_STEP[s.dimension]
     return {
         "fluid": int(geo.fluid.shape[0]),
-        "wall": int(np.count_nonzero(geo.wall_kind == Kind.WALL)),
-        "dummy": int(np.count_nonzero(geo.wall_kind == Kind.DUMMY)),
+        "wall": int(np.count_nonzero(kind == Kind.WALL)),
+        "dummy": int(np.count_nonzero(kind == Kind.DUMMY)),
+        "structure": int(np.count_nonzero(kind == Kind.STRUCTURE)),
+        "erodible": int(np.count_nonzero(kind == Kind.ERODIBLE)),
         "total": int(n),
         "neighbors_per_particle": int(pairs),
         "memory_bytes": int(n * bytes_per_particle),
