@@ -20,14 +20,17 @@ is kept on purpose: the surface lattice measures arc lengths from the extent's l
 corner, so a DEM extended below y = 0 shifts the lattice's phase at the release and the
 "same" release gets a slightly different particle set (±1 % here, seen with an extent
 y ∈ [−650, 1950]); with the corner kept the particle sets are identical. Each case runs
-``--steps`` steps (``nadare.runner.run(..., max_steps=N)``) in a fresh subprocess after a
-warm-up run on a tiny DEM (so kernels are loaded before); cases are interleaved
-(A, 4A, A, 4A, …) against the drift of a shared machine and repeated; medians are quoted.
+``--steps`` steps (``nadare.runner.run(..., max_steps=N)``, 1 numba thread by default) in
+a fresh subprocess after a warm-up run on a tiny DEM (so kernels are loaded before);
+cases are interleaved (A, 4A, A, 4A, …) against the drift of a shared machine and
+repeated; medians are quoted.
 
 Measured per case:
-- time per step = run.json wall_time_s / steps (the whole loop: step, terrain wall
-  tiles, writers incl. the per-step peak rasters) and the solver phases alone
-  (sum of run.json timings_s / steps);
+- time per step: the median over the steps of each step's wall time (timestamps of the
+  per-step writer call, step + terrain wall tiles + writers incl. the per-step peak
+  rasters), run.json wall_time_s / steps, the loop's CPU time / steps (robust to other
+  jobs on a shared machine with 1 thread) and the solver phases alone (sum of run.json
+  timings_s / steps);
 - peak RSS of the child (VmHWM) and its growth over the RSS after the warm-up;
 - particle counts (run.json "particles");
 - the control: bytes of the arrays on the DEM grid (the DEM, the lattice tables h, ∂h,
@@ -139,20 +142,48 @@ def child(args) -> None:
     import numba
 
     from nadare.runner import run
+    from nadare.simulation.simulation import Simulation
 
     numba.set_num_threads(args.threads)
     work = Path(args.work)
-    run(work / "warmup.toml", out=work / f"out-warmup-{os.getpid()}", quiet=True,
-        progress=False, max_steps=3)
+    # Per-step wall times and the loop's CPU time, without touching src/: every step ends
+    # with one fire_writers call (and the loop starts with one), so the differences of
+    # their timestamps are the steps' durations, writers included.
+    stamps: list[float] = []
+    loop_cpu: list[float] = []
+    fire, loop = Simulation.fire_writers, Simulation.run
+
+    def fire_timed(self, row):
+        fire(self, row)
+        stamps.append(time.perf_counter())
+
+    def run_timed(self, *a, **k):
+        c0 = time.process_time()
+        try:
+            return loop(self, *a, **k)
+        finally:
+            loop_cpu.append(time.process_time() - c0)
+
+    Simulation.fire_writers = fire_timed
+    Simulation.run = run_timed
+    run(
+        work / "warmup.toml",
+        out=work / f"out-warmup-{os.getpid()}",
+        quiet=True,
+        progress=False,
+        max_steps=3,
+    )
     rss0 = _status_kib("VmRSS")
+    stamps.clear()
+    loop_cpu.clear()
     t0 = time.perf_counter()
     out = work / f"out-{args.case}-{os.getpid()}"
-    run(work / f"{args.case}.toml", out=out, quiet=True, progress=False,
-        max_steps=args.steps)
+    run(work / f"{args.case}.toml", out=out, quiet=True, progress=False, max_steps=args.steps)
     total = time.perf_counter() - t0
     hwm = _status_kib("VmHWM")
     info = json.loads((out / "run.json").read_text())
     steps = max(info["steps"], 1)
+    step_s = [b - a for a, b in zip(stamps[:-1], stamps[1:], strict=True)]
 
     # control: arrays on the DEM grid (built again after the peak was read)
     import numpy as np
@@ -174,6 +205,9 @@ def child(args) -> None:
         "particles": info["particles"],
         "wall_time_s": info["wall_time_s"],
         "ms_per_step": 1e3 * info["wall_time_s"] / steps,
+        "median_step_ms": 1e3 * statistics.median(step_s),
+        "min_step_ms": 1e3 * min(step_s),
+        "cpu_ms_per_step": 1e3 * loop_cpu[0] / steps,
         "solver_ms_per_step": 1e3 * sum(info["timings_s"].values()) / steps,
         "build_and_output_s": total - info["wall_time_s"],
         "peak_rss_mib": hwm / 1024,
@@ -196,7 +230,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="numba threads (1: a shared 2-core machine makes 2-thread timings swing by 10x)",
+    )
     ap.add_argument("--spacing", type=float, default=0.25)
     ap.add_argument("--cell", type=float, default=CELL_M)
     ap.add_argument("--quick", action="store_true", help="1 repeat, 10 steps, l0 = 0.5 m")
@@ -217,8 +256,9 @@ def main() -> None:
         for case, ext in EXTENTS.items():
             shapes[case] = write_dem(work / f"dem_{case}.tif", ext, args.cell)
             (work / f"{case}.toml").write_text(
-                scenario_text(f"area-{case}", work / f"dem_{case}.tif", args.spacing,
-                              RELEASE_X, RELEASE_Y)
+                scenario_text(
+                    f"area-{case}", work / f"dem_{case}.tif", args.spacing, RELEASE_X, RELEASE_Y
+                )
             )
         # warm-up: a tiny DEM around the same release (loads the kernels, small peak)
         write_dem(work / "dem_tiny.tif", (0.0, 150.0, 600.0, 700.0), args.cell)
@@ -229,34 +269,68 @@ def main() -> None:
         env = dict(os.environ, NUMBA_NUM_THREADS=str(args.threads))
         for rep in range(args.repeats):
             for case in EXTENTS:
-                cmd = [sys.executable, __file__, "--child", "--case", case, "--work", tmp,
-                       "--steps", str(args.steps), "--threads", str(args.threads)]
+                cmd = [
+                    sys.executable,
+                    __file__,
+                    "--child",
+                    "--case",
+                    case,
+                    "--work",
+                    tmp,
+                    "--steps",
+                    str(args.steps),
+                    "--threads",
+                    str(args.threads),
+                ]
                 done = subprocess.run(cmd, capture_output=True, text=True, env=env)
                 lines = [ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")]
                 if done.returncode != 0 or not lines:
                     sys.stderr.write(done.stdout + done.stderr)
                     raise SystemExit(f"case {case} failed (repeat {rep})")
-                r = json.loads(lines[-1][len("RESULT "):])
+                r = json.loads(lines[-1][len("RESULT ") :])
                 rows[case].append(r)
-                print(f"  repeat {rep + 1}/{args.repeats} {case:>2}: "
-                      f"{r['ms_per_step']:.1f} ms/step, peak RSS {r['peak_rss_mib']:.0f} MiB, "
-                      f"{r['particles']['total']} particles", flush=True)
+                print(
+                    f"  repeat {rep + 1}/{args.repeats} {case:>2}: "
+                    f"median step {r['median_step_ms']:.1f} ms, "
+                    f"{r['ms_per_step']:.1f} ms/step, peak RSS {r['peak_rss_mib']:.0f} MiB, "
+                    f"{r['particles']['total']} particles",
+                    flush=True,
+                )
 
-    keys = ["ms_per_step", "solver_ms_per_step", "peak_rss_mib", "rss_growth_mib",
-            "build_and_output_s"]
+    keys = [
+        "ms_per_step",
+        "median_step_ms",
+        "min_step_ms",
+        "cpu_ms_per_step",
+        "solver_ms_per_step",
+        "peak_rss_mib",
+        "rss_growth_mib",
+        "build_and_output_s",
+    ]
     summary = {}
     for case, rs in rows.items():
         summary[case] = {k: _median(rs, k) for k in keys}
         first = rs[0]
-        for k in ("particles", "steps", "time_s", "dem_cells", "dem_shape", "dem_mib",
-                  "lattice_tables_mib", "peak_rasters_mib", "status"):
+        for k in (
+            "particles",
+            "steps",
+            "time_s",
+            "dem_cells",
+            "dem_shape",
+            "dem_mib",
+            "lattice_tables_mib",
+            "peak_rasters_mib",
+            "status",
+        ):
             summary[case][k] = first[k]
-        summary[case]["particles_same_in_repeats"] = all(r["particles"] == first["particles"]
-                                                         for r in rs)
+        summary[case]["particles_same_in_repeats"] = all(
+            r["particles"] == first["particles"] for r in rs
+        )
     ratio = {k: summary["4A"][k] / summary["A"][k] for k in keys}
     ratio["dem_cells"] = summary["4A"]["dem_cells"] / summary["A"]["dem_cells"]
-    ratio["particles_total"] = (summary["4A"]["particles"]["total"]
-                                / summary["A"]["particles"]["total"])
+    ratio["particles_total"] = (
+        summary["4A"]["particles"]["total"] / summary["A"]["particles"]["total"]
+    )
 
     def fmt_p(p):
         return f"{p['total']:,} ({p['fluid']:,} fluid, {p['wall']:,} wall, {p['dummy']:,} dummy)"
@@ -265,7 +339,10 @@ def main() -> None:
     print(f"{'':28}{'A':>16}{'4A':>16}{'4A/A':>10}")
     table = [
         ("DEM cells", "dem_cells", "{:,.0f}"),
-        ("ms per step (wall)", "ms_per_step", "{:.1f}"),
+        ("ms per step (wall / steps)", "ms_per_step", "{:.1f}"),
+        ("median step (ms)", "median_step_ms", "{:.1f}"),
+        ("fastest step (ms)", "min_step_ms", "{:.1f}"),
+        ("CPU ms per step", "cpu_ms_per_step", "{:.1f}"),
         ("ms per step (solver)", "solver_ms_per_step", "{:.1f}"),
         ("peak RSS (MiB)", "peak_rss_mib", "{:.0f}"),
         ("RSS growth over warm-up", "rss_growth_mib", "{:.0f}"),
@@ -275,24 +352,39 @@ def main() -> None:
         a, b = summary["A"][k], summary["4A"][k]
         print(f"{label:28}{f.format(a):>16}{f.format(b):>16}{b / a:>10.3f}")
     for case in EXTENTS:
-        print(f"particles {case}: {fmt_p(summary[case]['particles'])}; DEM-grid arrays: "
-              f"DEM {summary[case]['dem_mib']:.1f} MiB, lattice tables "
-              f"{summary[case]['lattice_tables_mib']:.1f} MiB, peak rasters "
-              f"{summary[case]['peak_rasters_mib']:.1f} MiB")
-    ok = abs(ratio["ms_per_step"] - 1) < 0.15 and abs(ratio["peak_rss_mib"] - 1) < 0.15
-    print(f"acceptance (|4A/A − 1| < 15 % for time per step and peak RSS): "
-          f"{'met' if ok else 'NOT met'}")
+        print(
+            f"particles {case}: {fmt_p(summary[case]['particles'])}; DEM-grid arrays: "
+            f"DEM {summary[case]['dem_mib']:.1f} MiB, lattice tables "
+            f"{summary[case]['lattice_tables_mib']:.1f} MiB, peak rasters "
+            f"{summary[case]['peak_rasters_mib']:.1f} MiB"
+        )
+    ok = abs(ratio["median_step_ms"] - 1) < 0.15 and abs(ratio["peak_rss_mib"] - 1) < 0.15
+    print(
+        f"acceptance (|4A/A − 1| < 15 % for the median step time and peak RSS): "
+        f"{'met' if ok else 'NOT met'}"
+    )
 
     result = {
         "benchmark": "bench_terrain_area",
         "date": time.strftime("%Y-%m-%d %H:%M"),
-        "settings": {"steps": args.steps, "repeats": args.repeats, "threads": args.threads,
-                     "spacing_m": args.spacing, "cell_m": args.cell,
-                     "extents_m": EXTENTS, "release_x_m": RELEASE_X,
-                     "release_y_m": RELEASE_Y, "slope_deg": SLOPE_DEG},
-        "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "cpus": os.cpu_count(), "python": platform.python_version(),
-                    "loadavg_at_end": os.getloadavg()},
+        "settings": {
+            "steps": args.steps,
+            "repeats": args.repeats,
+            "threads": args.threads,
+            "spacing_m": args.spacing,
+            "cell_m": args.cell,
+            "extents_m": EXTENTS,
+            "release_x_m": RELEASE_X,
+            "release_y_m": RELEASE_Y,
+            "slope_deg": SLOPE_DEG,
+        },
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "loadavg_at_end": os.getloadavg(),
+        },
         "summary": summary,
         "ratio_4A_over_A": ratio,
         "acceptance_met": ok,

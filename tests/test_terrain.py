@@ -14,6 +14,7 @@ from nadare.geometry.terrain import InclinedPlane, PlaneToRunout
 from nadare.geometry.terrain_walls import TERRAIN_ID_FLAG, SurfaceLattice
 from nadare.io.checkpoint import read_checkpoint
 from nadare.io.gis import same_crs
+from nadare.io.tables import read_table
 from nadare.operators.kernel import reference_values
 from nadare.operators.mps import number_density
 from nadare.operators.neighbors import build_neighbor_list
@@ -202,3 +203,47 @@ def test_rasters_are_on_the_dem_grid(tmp_path):
         fluid = run_json(out)["particles"]["fluid"]
         assert fluid * 0.3**3 == pytest.approx(volume, rel=0.15)
         assert (out / "gates.csv").exists()
+
+
+def test_force_on_the_walls_of_a_tank_at_rest(tmp_path):
+    """Four guide walls closing a 0.6 m square on flat ground hold 0.4 m of fluid: the
+    force on each (structures.csv), averaged over t = 0.2–0.8 s while the column settles,
+    equals the hydrostatic thrust ρ g h² L / 2 within 8 %."""
+    l0, h, side = 0.05, 0.4, 0.6
+    over = 4 * l0  # walls overlap at the corners, so no corner is open
+
+    def wall(name, a, b):
+        return {"kind": "wall", "name": name, "line_m": [a, b], "height_m": 0.6, "side": "right"}
+
+    sc = {
+        "name": "tank",
+        "dimension": 3,
+        "material": {"rheology": "newtonian", "density_kg_m3": 1000.0, "viscosity_m2_s": 0.05},
+        "domain": {
+            "kind": "terrain",
+            "surface": {"kind": "plane", "slope_deg": 0.0, "length_m": side, "width_m": side},
+        },
+        "release": [{"kind": "layer", "x_m": [0.0, side], "y_m": [0.0, side], "thickness_m": h}],
+        "structures": [
+            wall("s", [-over, 0.0], [side + over, 0.0]),
+            wall("e", [side, 0.0], [side, side]),
+            wall("n", [side + over, side], [-over, side]),
+            wall("w", [0.0, side], [0.0, 0.0]),
+        ],
+        "numerics": {"spacing_m": l0, "end_time_s": 0.8, "max_dt_s": 0.005},
+        "output": {"snapshot_interval_s": 10.0, "timeseries_interval_s": 0.05, "figures": False},
+    }
+    out = run(
+        write_scenario(tmp_path / "t.toml", sc), out=tmp_path / "out", quiet=True, progress=False
+    )
+    summary = run_json(out)
+    assert summary["status"] == "completed" and summary["particles"]["lost"] == 0
+    t = {k: np.asarray(v) for k, v in read_table(out / "structures.csv").items()}
+    window = (t["t"] >= 0.2) & (t["t"] <= 0.8)
+    thrust = 1000.0 * G * h * h * side / 2
+    for name, axis in (("s", "y"), ("e", "x"), ("n", "y"), ("w", "x")):
+        assert t[f"{name}_force"][window].mean() == pytest.approx(thrust, rel=0.08)
+        # the thrust is normal to the wall
+        assert (
+            np.abs(t[f"{name}_f{axis}"][window]).mean() > 0.99 * t[f"{name}_force"][window].mean()
+        )

@@ -10,7 +10,7 @@ and exits with status 0.
     python examples/avakot/run_avakot.py --full-release --set numerics.spacing_m=1.0 \\
         --set numerics.end_time_s=1.0                    # the real REL/relKot.shp instead
     python examples/avakot/run_avakot.py --check-outputs results/avakot   # no run
-    python examples/avakot/run_avakot.py --figures       # also copy maps to docs/figures
+    python examples/avakot/run_avakot.py --figures       # also draw docs/figures/avakot_*.png
 
 The inputs check builds, without running, (1) the real release shapefile on the cropped
 DEM (CRS taken from the shapefiles, particle count and volume against the shapefile's
@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import shutil
 import sys
 import time
 import tomllib
@@ -43,6 +42,7 @@ DAM_CROP = [177700.0, 376590.0, 178560.0, 378100.0]
 
 def _absolute(data: dict) -> dict:
     """The scenario's file paths made absolute (relative to avakot.toml)."""
+
     def fix(v: str) -> str:
         p = Path(v)
         return str(p if p.is_absolute() else (EXAMPLE / p).resolve())
@@ -113,8 +113,12 @@ def check_inputs(spacing: float) -> dict:
     rel, rel_crs = read_features(INPUTS / "REL" / "relKot.shp")
     area = sum(f.geometry.area for f in rel)
     thick = float(rel[0].attributes["thickness"])
-    out["release_file"] = {"crs_epsg": rel_crs.to_epsg(), "area_m2": area,
-                           "thickness_m": thick, "volume_m3_plan": area * thick}
+    out["release_file"] = {
+        "crs_epsg": rel_crs.to_epsg(),
+        "area_m2": area,
+        "thickness_m": thick,
+        "volume_m3_plan": area * thick,
+    }
 
     # (1) the real release shapefile, geometry only
     data = scenario_data(full_release=True)
@@ -152,8 +156,10 @@ def check_inputs(spacing: float) -> dict:
         "crest_points": int(crest.shape[0]),
         "slope_deg": float(feats[0].attributes.get("slope")),
         "crest_z_m": [float(crest[:, 2].min()), float(crest[:, 2].max())],
-        "crest_height_above_ground_m": [float(np.nanmin(crest[:, 2] - ground)),
-                                        float(np.nanmax(crest[:, 2] - ground))],
+        "crest_height_above_ground_m": [
+            float(np.nanmin(crest[:, 2] - ground)),
+            float(np.nanmax(crest[:, 2] - ground)),
+        ],
         "bed_minus_crest_at_crest_m": float(np.nanmax(np.abs(bed - crest[:, 2]))),
         "structure_outlines": len(geo.terrain.structure_outlines),
         "warnings": geo.terrain.warnings,
@@ -262,9 +268,15 @@ def describe(results: Path) -> dict:
         if tp > t[-1] + 1e-9:
             break
         k = int(np.argmin(np.abs(t - tp)))
-        table.append({"t_s": float(t[k]), "front_s_m": float(fs[k]),
-                      "front_advance_m": float(fs[k] - fs[0]),
-                      "max_speed_m_s": float(vmax[k]), "travel_angle_deg": float(ang[k])})
+        table.append(
+            {
+                "t_s": float(t[k]),
+                "front_s_m": float(fs[k]),
+                "front_advance_m": float(fs[k] - fs[0]),
+                "max_speed_m_s": float(vmax[k]),
+                "travel_angle_deg": float(ang[k]),
+            }
+        )
     # mean front speed over the last second
     k1 = int(np.argmin(np.abs(t - max(t[-1] - 1.0, 0.0))))
     front_speed = float((fs[-1] - fs[k1]) / max(t[-1] - t[k1], 1e-9))
@@ -288,25 +300,129 @@ def describe(results: Path) -> dict:
     return out
 
 
+def doc_figures(results: Path, crop, tag: str) -> list[Path]:
+    """Maps for docs/terrain_avakot.md: an overview of the whole path and the run's peak
+    fields with the inputs drawn on them (nadare.analysis.maps.plot_map)."""
+    import numpy as np
+    import rasterio
+    import shapely
+    from shapely.geometry import box, shape
+
+    from nadare.analysis.maps import plot_map
+    from nadare.io.gis import read_dem, read_features
+
+    dest = REPO / "docs" / "figures"
+    dest.mkdir(parents=True, exist_ok=True)
+    feats = {
+        k: read_features(INPUTS / f)[0]
+        for k, f in {
+            "rel": "REL/relKot.shp",
+            "ent": "ENT/entKot.shp",
+            "dam": "DAM/dam.shp",
+            "path": "LINES/path_aimec.shp",
+        }.items()
+    }
+    rel = feats["rel"][0].geometry
+    ent = feats["ent"][0].geometry
+    dam = shapely.force_2d(feats["dam"][0].geometry)
+    path = shapely.force_2d(feats["path"][0].geometry)
+    scenario = json.loads((results / "run.json").read_text())
+    written = []
+
+    full = read_dem(INPUTS / "avaKot.asc", (177300.0, 376400.0, 178900.0, 378700.0))
+    written.append(
+        plot_map(
+            dest / "avakot_overview.png",
+            full,
+            None,
+            "avaKot: inputs and the crop of the coarse run",
+            "",
+            outlines=[
+                (rel, "white", "release REL/relKot.shp"),
+                (ent, "cyan", "entrainment ENT"),
+                (box(*crop), "red", "crop of the run"),
+            ],
+            lines=[
+                (path, "yellow", "path LINES/path_aimec.shp"),
+                (dam, "black", "dam DAM/dam.shp"),
+            ],
+        )
+    )
+
+    dem = read_dem(INPUTS / "avaKot.asc", tuple(crop))
+    files = _raster_files(results)
+    extents = []
+    ext = results / "extent.geojson"
+    if ext.exists():
+        for i, f in enumerate(json.loads(ext.read_text())["features"]):
+            extents.append(
+                (
+                    shape(f["geometry"]).boundary,
+                    f"C{i % 10}",
+                    f"extent t = {f['properties']['t_s']:g} s",
+                )
+            )
+    run_release = None
+    toml_release = tomllib.loads((results / "scenario.toml").read_text())["release"][0]
+    if "coordinates_m" in toml_release:
+        run_release = shapely.Polygon(toml_release["coordinates_m"])
+    for name, label, levels in (
+        ("pfv", "peak flow velocity (m/s)", [1.0, 5.0, 10.0, 15.0, 20.0]),
+        ("pft", "peak flow thickness (m)", [0.1, 0.5, 1.0, 1.5, 2.0]),
+    ):
+        with rasterio.open(files[name]) as r:
+            data = r.read(1, masked=True).filled(np.nan).astype(float)
+        data = np.where(data > 0, data, np.nan)
+        outl = [(rel, "white", "release (shapefile)"), (ent, "cyan", "entrainment ENT")]
+        if run_release is not None:
+            outl.append((run_release, "magenta", "release of this run"))
+        written.append(
+            plot_map(
+                dest / f"avakot_{tag}_{name}.png",
+                dem,
+                data,
+                f"{scenario['scenario']}: {label}, t = 0–{scenario['time_s']:g} s",
+                label,
+                levels=levels,
+                outlines=outl,
+                lines=[(path, "yellow", "path (thalweg)")] + extents,
+            )
+        )
+    return written
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=REPO / "results" / "avakot")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
-    ap.add_argument("--full-release", action="store_true",
-                    help="release = the real REL/relKot.shp (crop extended to hold it)")
+    ap.add_argument(
+        "--full-release",
+        action="store_true",
+        help="release = the real REL/relKot.shp (crop extended to hold it)",
+    )
     ap.add_argument("--check-only", action="store_true", help="inputs check only, no run")
     ap.add_argument("--skip-inputs", action="store_true", help="no inputs check")
-    ap.add_argument("--check-outputs", type=Path, default=None, metavar="RESULTS",
-                    help="check an existing results directory, no run")
+    ap.add_argument(
+        "--check-outputs",
+        type=Path,
+        default=None,
+        metavar="RESULTS",
+        help="check an existing results directory, no run",
+    )
     ap.add_argument("--inputs-spacing", type=float, default=0.5)
-    ap.add_argument("--figures", action="store_true",
-                    help="copy the maps to docs/figures/avakot_*.png")
+    ap.add_argument(
+        "--figures",
+        action="store_true",
+        help="draw the maps of docs/terrain_avakot.md (docs/figures/avakot_*.png)",
+    )
     args = ap.parse_args()
 
     if not INPUTS.is_dir():
-        print(f"avaKot data not found at {AVAKOT} (expected ../shared/terrain/avaKot next to "
-              "the repository); nothing to do.")
+        print(
+            f"avaKot data not found at {AVAKOT} (expected ../shared/terrain/avaKot next to "
+            "the repository); nothing to do."
+        )
         return 0
 
     report: dict = {}
@@ -318,26 +434,31 @@ def main() -> int:
         return 0
 
     data = scenario_data(args.full_release)
-    s, toml_path = _scenario(data, args.overrides)
+    _, toml_path = _scenario(data, args.overrides)  # validates before anything runs
     results = args.check_outputs
     if results is None:
         from nadare.runner import run
 
         t0 = time.perf_counter()
-        results = run(toml_path, out=args.out, overrides=args.overrides,
-                      threads=args.threads, quiet=False, progress=False)
+        results = run(
+            toml_path,
+            out=args.out,
+            overrides=args.overrides,
+            threads=args.threads,
+            quiet=False,
+            progress=False,
+        )
         report["elapsed_s"] = time.perf_counter() - t0
-    report["outputs"] = check_outputs(results, s.domain.surface.crop_m)
+    results = Path(results)
+    crop = tomllib.loads((results / "scenario.toml").read_text())["domain"]["surface"]["crop_m"]
+    report["outputs"] = check_outputs(results, crop)
     report["flow"] = describe(results)
     print(json.dumps({k: report[k] for k in report if k != "inputs"}, indent=2))
-    (Path(results) / "avakot_report.json").write_text(json.dumps(report, indent=2))
+    (results / "avakot_report.json").write_text(json.dumps(report, indent=2))
     if args.figures:
-        dest = REPO / "docs" / "figures"
-        dest.mkdir(parents=True, exist_ok=True)
         tag = "full" if args.full_release else "coarse"
-        for png in sorted((Path(results) / "figures").glob("map_*.png")):
-            shutil.copy(png, dest / f"avakot_{tag}_{png.stem[4:]}.png")
-        print(f"maps copied to {dest}")
+        for png in doc_figures(results, crop, tag):
+            print(f"wrote {png}")
     problems = report["outputs"]["problems"]
     if problems:
         print("PROBLEMS: " + "; ".join(problems))

@@ -366,6 +366,8 @@ class TerrainWalls:
         if self.structure_of is not None and n:
             y = lay.position[:, 1] if self.dim == 3 else None
             structure = self.structure_of(lay.position[:, 0], y).astype(np.int32)
+            # a dam's face layers are its structure particles (SPEC §4 kinds)
+            kind[(structure >= 0) & (kind == Kind.WALL)] = Kind.STRUCTURE
         ids = (
             TERRAIN_ID_FLAG
             | (np.int64(key) << np.int64(_LOCAL_BITS))

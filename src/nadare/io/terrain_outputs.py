@@ -145,7 +145,8 @@ class TerrainWriter:
         if nb.offset.shape[0] != p.n + 1 or st.last_viscosity.shape[0] != p.n:
             return
         is_fluid = (p.kind == Kind.FLUID).astype(np.uint8)
-        in_pressure = (p.kind != Kind.DUMMY).astype(np.uint8)
+        if st.last_active is None or st.last_active.shape[0] != p.n:
+            return
         ref = st.ref
         f = structure_forces(
             p.position,
@@ -155,10 +156,9 @@ class TerrainWriter:
             nb.index,
             nb.period,
             is_fluid,
-            in_pressure,
+            st.last_active.astype(np.uint8),
             p.extra["structure"].astype(np.int64),
             len(self.names),
-            st.last_viscosity,
             st.rheology.wall_viscosity,
             p.extra["wall_depth"],
             st.last_wall_distance,

@@ -276,10 +276,9 @@ def structure_forces(
     index,
     period,
     is_fluid,
-    in_pressure,
+    active,
     structure,
     n_structures,
-    nu,
     nu_wall,
     depth,
     wall_dist,
@@ -295,10 +294,17 @@ def structure_forces(
     """Force (N) of the flow on each structure: (n_structures, 2, dim), [:, 0] pressure,
     [:, 1] viscous part.
 
-    The reaction of the pair terms by which the structure's particles act on each fluid
-    particle i in the pressure gradient (eq 11, with p̂_i as in :func:`pressure_gradient`)
-    and in the viscous Laplacian (eq 12, no-slip mirror): F = −Σ_i m_i a_i(from j ∈ s),
-    m_i = ρ V (V = l0^d).
+    Pressure: the pair form of the gradient model (eq 11) with the pair pressure
+    p_i + p_j, summed over fluid i and the structure's particles j in the pressure
+    equation (``active``; others count as p = 0, the free surface):
+    F = Σ_i Σ_j V d/n0 (p_i + p_j)(r_j − r_i)/|r_ij|² w, V = l0^d. It is the discrete
+    ∮ p n dA over the wetted faces: the MPS gradient of the wall's indicator, summed over
+    a layer straddling the face, gives the face's area, half of it from the fluid-side
+    particles and half from the wall-side ones (symmetry); only the fluid side is summed
+    here, hence p_i + p_j rather than their mean. (The p̂-shifted difference that moves
+    the fluid is not pairwise antisymmetric and does not give the force.) Checked against
+    ρ g h² L / 2 on a wall of a tank at rest (tests/test_terrain.py). Viscous: the
+    reaction of the no-slip wall term of eq 12, ρ V (2d/λn0) ν_wall (1 + β) w u_i.
     """
     n, dim = position.shape
     part = np.zeros((n, n_structures, 2, dim))
@@ -307,38 +313,20 @@ def structure_forces(
     for i in prange(n):
         if not is_fluid[i]:
             continue
-        touches = False
-        for a in range(offset[i], offset[i + 1]):
-            if structure[index[a]] >= 0:
-                touches = True
-                break
-        if not touches:
-            continue
-        pmin = pressure[i]
-        for a in range(offset[i], offset[i + 1]):
-            j = index[a]
-            if (
-                in_pressure[j]
-                and pressure[j] < pmin
-                and _distance(position, i, j, period) < re_density
-            ):
-                pmin = pressure[j]
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
             s = structure[j]
             if s < 0:
                 continue
             r = _distance(position, i, j, period)
-            if in_pressure[j] and r < re_density:
-                f = volume * cg * (pressure[j] - pmin) / (r * r) * weight(r, re_density)
+            if r < re_density:
+                pj = pressure[j] if active[j] else 0.0
+                f = volume * cg * (pressure[i] + pj) / (r * r) * weight(r, re_density)
                 for k in range(dim):
                     part[i, s, 0, k] += f * _delta(position, i, j, k, period)
             if r < re_laplacian:
-                w = (
-                    cv
-                    * weight(r, re_laplacian)
-                    * nu_wall
-                    * mirror_factor(depth[j], wall_dist[i], beta_max)
+                w = cv * weight(r, re_laplacian) * nu_wall * mirror_factor(
+                    depth[j], wall_dist[i], beta_max
                 )
                 for k in range(dim):
                     part[i, s, 1, k] += density * volume * w * velocity[i, k]

@@ -132,7 +132,7 @@ def _polygons(item, what: str) -> tuple[list[tuple[Polygon, float | None]], obje
     if getattr(item, "file", None):
         try:
             features, crs = read_features(item.file)
-            if what == "release":
+            if what.startswith("release"):
                 pairs = release_thickness(
                     features, item.thickness_m, item.thickness_attribute, source=item.file
                 )
