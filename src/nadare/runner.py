@@ -133,6 +133,9 @@ def _run_settings(s: Scenario, geo) -> RunSettings:
         flow_axis=axis,
         front_min_fluid_neighbors=s.output.front_min_fluid_neighbors,
         bounds=(lo, hi),
+        stop_kinetic_energy_fraction=s.stop.kinetic_energy_fraction,
+        stop_min_flowing=s.stop.min_flowing,
+        stop_not_before=s.stop.not_before_s,
     )
 
 
@@ -274,7 +277,7 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
         sim.status = "running"
         results.write_json("run.json", _summary(s, sim, threads, started))
         status = sim.run(max_steps=max_steps)
-        if status == "completed":
+        if status in ("completed", "stopped"):
             if not snapshots.entries or snapshots.entries[-1][0] < sim.time - 1e-12:
                 snapshots.write(sim, sim.row())
             checkpoints.save(sim)
@@ -326,6 +329,21 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
             "wall": p.count(Kind.WALL),
             "dummy": p.count(Kind.DUMMY),
             "lost": tot.lost,
+            "deposited": p.count(Kind.DEPOSITED),
+            "erodible": p.count(Kind.ERODIBLE),
+        },
+        "erosion": {
+            "eroded_total": tot.eroded,
+            "deposited_total": tot.deposited,
+            "entrained_volume": tot.eroded * s.numerics.spacing_m**s.dimension,
+            "erosion": bool(s.erosion and s.erosion.erosion),
+            "deposition": bool(s.erosion and s.erosion.deposition),
+        },
+        "stop": {
+            "stopped": sim.status == "stopped",
+            "time_s": sim.time if sim.status == "stopped" else None,
+            "reason": sim.reason if sim.status == "stopped" else None,
+            "peak_kinetic_energy": tot.peak_kinetic_energy,
         },
         "timings_s": tot.timings,
         "us_per_particle_step": per,

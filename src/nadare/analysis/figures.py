@@ -23,7 +23,8 @@ def plot_particles(
     title: str,
     spacing: float,
 ) -> None:
-    """Side view (x–z) of the particles: fluid coloured by ``value``, walls grey.
+    """Side view (x–z) of the particles: fluid coloured by ``value``, walls grey, snow
+    cover blue, deposit orange.
 
     In 3D all particles are projected on the x–z plane (fluid drawn over walls).
     """
@@ -32,7 +33,15 @@ def plot_particles(
     x, z = position[:, 0], position[:, -1]
     span = max(np.ptp(x), np.ptp(z), spacing)
     size = max(0.5, (spacing / span * 500) ** 2 * 0.6)
-    ax.scatter(x[wall], z[wall], s=size, c="0.6", marker="s", linewidths=0)
+    shades = {Kind.ERODIBLE: ("#9ecae1", "snow cover"), Kind.DEPOSITED: ("#e6550d", "deposit")}
+    plain = wall & ~np.isin(kind, list(shades))
+    ax.scatter(x[plain], z[plain], s=size, c="0.6", marker="s", linewidths=0)
+    for k, (colour, name) in shades.items():
+        m = kind == k
+        if m.any():
+            ax.scatter(x[m], z[m], s=size, c=colour, marker="s", linewidths=0, label=name)
+    if np.isin(kind, list(shades)).any():
+        ax.legend(loc="upper right", fontsize=8)
     fluid = ~wall
     sc = ax.scatter(x[fluid], z[fluid], s=size, c=value[fluid], cmap="viridis", linewidths=0)
     fig.colorbar(sc, ax=ax, label=label)

@@ -43,6 +43,12 @@ TIMESERIES_COLUMNS = [
     "max_shear_rate",
     "viscosity_capped",
     "viscous_iterations",
+    "deposited",
+    "erodible",
+    "eroded_total",
+    "deposited_total",
+    "entrained_volume",
+    "lost",
 ]
 
 

@@ -15,6 +15,7 @@ from nadare.geometry.walls import BoxTank, Channel, WallSource, wall_layer_count
 from nadare.operators.kernel import ReferenceValues, lattice_offsets, reference_values
 from nadare.operators.solvers import make_solver
 from nadare.physics.collision import Collision
+from nadare.physics.erosion import ErosionDeposition
 from nadare.physics.rheology import RHEOLOGIES
 from nadare.scenario.load import ScenarioError
 from nadare.scenario.schema import Scenario
@@ -305,4 +306,23 @@ def build_step(s: Scenario, geo: Geometry) -> SemiImplicitStep:
     rheology = build_rheology(s)
     solver = make_solver(num.pressure_solver, num.pressure_tolerance, num.pressure_max_iterations)
     collision = Collision(num.collision_distance * num.spacing_m, num.collision_restitution)
-    return SemiImplicitStep(geo.reference, settings, rheology, solver, collision)
+    return SemiImplicitStep(
+        geo.reference, settings, rheology, solver, collision, build_erosion(s)
+    )
+
+
+def build_erosion(s: Scenario) -> ErosionDeposition | None:
+    """The eq-9 erosion / deposition model of the scenario, or None (SPEC §3)."""
+    e = s.erosion
+    if e is None or not (e.erosion or e.deposition):
+        return None
+    return ErosionDeposition(
+        cohesion=s.material.cohesion_pa,
+        friction_angle=s.material.friction_angle_deg,
+        contact=e.contact_distance * s.numerics.spacing_m,
+        spacing=s.numerics.spacing_m,
+        speed_threshold=e.speed_threshold_m_s,
+        strength=e.shear_strength_pa,
+        erosion=e.erosion,
+        deposition=e.deposition,
+    )

@@ -254,6 +254,30 @@ class Erodible(Strict):
     x_m: list[float] | None = None
 
 
+class ErosionModel(Strict):
+    """Erosion of the snow cover and deposition of slow flowing snow (SPEC §3, eq 9).
+
+    τ0 = material cohesion + p tan(friction angle) unless shear_strength_pa is given;
+    contact_distance (× l0): a flowing particle touches the bed when a bed particle is
+    that close; speed_threshold_m_s: deposition only below it."""
+
+    erosion: bool = True
+    deposition: bool = True
+    speed_threshold_m_s: Positive = 0.5
+    shear_strength_pa: NonNegative | None = None
+    contact_distance: Annotated[float, Field(gt=0.5, le=2.1)] = 1.5
+
+
+class Stop(Strict):
+    """Ends a run before end_time_s: kinetic energy below kinetic_energy_fraction of its
+    peak (AvaFrame uses 0.01), or at most min_flowing flowing particles; not before
+    not_before_s."""
+
+    kinetic_energy_fraction: Annotated[float, Field(gt=0, lt=1)] | None = None
+    min_flowing: Annotated[int, Field(ge=0)] | None = None
+    not_before_s: NonNegative = 0.0
+
+
 class Numerics(Strict):
     """Discretisation and solver settings. Radii are multiples of the spacing l0."""
 
@@ -333,6 +357,8 @@ class Scenario(Strict):
     structures: list[Structures] = []
     gates: list[Gate] = []
     erodible: Erodible | None = None
+    erosion: ErosionModel | None = None
+    stop: Stop = Stop()
     numerics: Numerics
     output: Output = Output()
     limits: Limits = Limits()

@@ -23,6 +23,8 @@ from nadare.step.timestep import stable_dt
 
 log = logging.getLogger("nadare")
 
+SNOW_KINDS = np.array([Kind.FLUID, Kind.DEPOSITED, Kind.ERODIBLE], dtype=np.int8)
+
 
 class SimulationFailed(RuntimeError):
     """The run became unusable; ``step`` and ``time`` say where."""
@@ -68,6 +70,9 @@ class RunSettings:
     flow_axis: int
     front_min_fluid_neighbors: int
     bounds: tuple[np.ndarray, np.ndarray]
+    stop_kinetic_energy_fraction: float | None = None
+    stop_min_flowing: int | None = None
+    stop_not_before: float = 0.0
 
 
 @dataclass
@@ -83,6 +88,9 @@ class Totals:
     viscous_iterations: int = 0
     viscosity_capped: int = 0
     lost: int = 0
+    eroded: int = 0
+    deposited: int = 0
+    peak_kinetic_energy: float = 0.0
     timings: dict[str, float] = field(default_factory=dict)
     density_ratio_first: float = float("nan")
     density_ratio_last: float = float("nan")
@@ -97,6 +105,8 @@ class Totals:
         self.max_iterations = max(self.max_iterations, info.iterations)
         self.unconverged_steps += 0 if info.converged else 1
         self.collisions += info.collisions
+        self.eroded += info.eroded
+        self.deposited += info.deposited
         self.particle_steps += n
         for k, v in info.timings.items():
             self.timings[k] = self.timings.get(k, 0.0) + v
@@ -138,12 +148,18 @@ class Simulation:
         self.dt = 0.0
         self.totals = Totals()
         self.last_info = StepInfo()
-        self.fluid_count = particles.count(Kind.FLUID)  # less the particles lost
+        #: flowing + deposited + erodible, less the particles lost (SPEC §3 invariant)
+        self.fluid_count = self.snow_count(particles)
         self.status = "created"
         self.reason = ""
         self.failure: SimulationFailed | None = None
         self.wall_time = 0.0
         self.speed = diag.max_speed(particles)  # max |u| of fluid (m/s), once per step
+
+    @staticmethod
+    def snow_count(particles: Particles) -> int:
+        """Flowing + deposited + erodible particles (swapped, never created: SPEC §3)."""
+        return int(np.count_nonzero(np.isin(particles.kind, SNOW_KINDS)))
 
     # -- time step ---------------------------------------------------------------------
     def choose_dt(self) -> float:
@@ -229,6 +245,12 @@ class Simulation:
             "step": self.step,
             "dt": self.dt,
             "fluid": p.count(Kind.FLUID),
+            "deposited": p.count(Kind.DEPOSITED),
+            "erodible": p.count(Kind.ERODIBLE),
+            "eroded_total": self.totals.eroded,
+            "deposited_total": self.totals.deposited,
+            "entrained_volume": self.totals.eroded * s.spacing**p.dim,
+            "lost": self.totals.lost,
             "max_speed": self.speed,
             "kinetic_energy": diag.kinetic_energy(p, s.particle_mass),
             "front": diag.front_position(
@@ -252,6 +274,26 @@ class Simulation:
             "surface": self.last_info.surface,
             "density_ratio": ratio,
         } | {k: v for extra in self.row_extras for k, v in extra(self).items()}
+
+    def stop_reason(self, row: dict[str, float]) -> str:
+        """Why the run should end now (the scenario's stop criterion), or ''."""
+        s, tot = self.settings, self.totals
+        ke = row["kinetic_energy"]
+        tot.peak_kinetic_energy = max(tot.peak_kinetic_energy, ke)
+        if self.time < s.stop_not_before:
+            return ""
+        f = s.stop_kinetic_energy_fraction
+        if f is not None and tot.peak_kinetic_energy > 0 and ke < f * tot.peak_kinetic_energy:
+            return (
+                f"kinetic energy {ke:.4g} fell below {f:g} of its peak "
+                f"{tot.peak_kinetic_energy:.4g} (stop.kinetic_energy_fraction)"
+            )
+        if s.stop_min_flowing is not None and row["fluid"] <= s.stop_min_flowing:
+            return (
+                f"{int(row['fluid'])} flowing particles left, at most stop.min_flowing = "
+                f"{s.stop_min_flowing}"
+            )
+        return ""
 
     def fire_writers(self, row: dict[str, float]) -> None:
         for w in self.writers:
@@ -286,13 +328,29 @@ class Simulation:
                 self.step += 1
                 steps_here += 1
                 self.check(self.dt)
+                st = self.stepper
+                ratio = diag.interior_density_ratio(
+                    st.last_number_density, st.last_surface, self.particles.kind, st.ref.n0_density
+                )
+                self.totals.add(self.last_info, self.particles.n, ratio)
                 row = self.row()
-                self.totals.add(self.last_info, self.particles.n, row["density_ratio"])
-                if self.particles.count(Kind.FLUID) != self.fluid_count:
-                    raise SimulationFailed("the fluid particle count changed", self.step, self.time)
+                count = self.snow_count(self.particles)
+                if count != self.fluid_count:
+                    raise SimulationFailed(
+                        f"flowing + deposited + erodible particles changed from "
+                        f"{self.fluid_count} to {count}",
+                        self.step,
+                        self.time,
+                    )
                 self.fire_writers(row)
                 if self.progress is not None:
                     self.progress(self)
+                reason = self.stop_reason(row)
+                if reason:
+                    self.status = "stopped"
+                    self.reason = reason
+                    log.info("stopping: %s", reason)
+                    break
             else:
                 self.status = "completed"
                 self.reason = f"reached end_time_s = {self.settings.end_time} s"

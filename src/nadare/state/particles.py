@@ -16,8 +16,10 @@ class Kind(IntEnum):
     """Particle kinds (SPEC §4).
 
     FLUID: flowing material. WALL: bed/wall surface, takes part in the pressure equation.
-    DUMMY: inner wall layers, number density only. ERODIBLE and STRUCTURE are used by the
-    erosion and structure models; here they behave as WALL.
+    DUMMY: inner wall layers, number density only. ERODIBLE (snow cover) and STRUCTURE
+    (piles, dams, walls) behave as WALL; DEPOSITED is flowing snow that has stopped
+    (SPEC §3): static and erodible again, its own kind so that deposits can be counted
+    and shown.
     """
 
     FLUID = 0
@@ -25,6 +27,7 @@ class Kind(IntEnum):
     DUMMY = 2
     ERODIBLE = 3
     STRUCTURE = 4
+    DEPOSITED = 5
 
 
 @dataclass

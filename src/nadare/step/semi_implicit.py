@@ -7,7 +7,8 @@ One call of :meth:`SemiImplicitStep.advance` moves the particles by one Δt:
    implicit in the viscous term), r* = r + Δt u*, then the collision safeguard;
 3. n* at r*, free-surface detection, pressure Poisson equation with the mixed source
    term, solved by a warm-started CG;
-4. corrector u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt (u − u*), periodic wrap.
+4. corrector u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt (u − u*), periodic wrap;
+5. erosion / deposition (SPEC §3), when the scenario has it: kinds are swapped.
 """
 
 from __future__ import annotations
@@ -82,6 +83,8 @@ class StepInfo:
     unknowns: int = 0
     surface: int = 0
     collisions: int = 0
+    eroded: int = 0
+    deposited: int = 0
     timings: dict[str, float] = field(default_factory=dict)
 
 
@@ -95,12 +98,15 @@ class SemiImplicitStep:
         rheology,
         solver: PressureSolver,
         collision: Collision,
+        erosion=None,
     ) -> None:
         self.ref = reference
         self.settings = settings
         self.rheology = rheology
         self.solver = solver
         self.collision = collision
+        #: erosion / deposition model (physics/erosion.py), applied after the corrector
+        self.erosion = erosion
         self.radius = max(reference.re_density, reference.re_laplacian) + settings.neighbor_skin
         dim = reference.dim
         self.period = np.zeros(dim) if settings.period is None else np.asarray(settings.period)
@@ -165,6 +171,9 @@ class SemiImplicitStep:
         clock.lap("ppe_solve")
         self.correct(particles, r_star, u_star, nb, is_fluid, active, dt)
         clock.lap("operators")
+        if self.erosion is not None:
+            info.eroded, info.deposited = self.erosion.apply(particles, nb)
+            clock.lap("erosion")
         info.iterations, info.residual, info.converged = (
             result.iterations,
             result.residual,
