@@ -305,11 +305,13 @@ def doc_figures(results: Path, crop, tag: str) -> list[Path]:
     fields with the inputs drawn on them (nadare.analysis.maps.plot_map)."""
     import numpy as np
     import rasterio
+    import rasterio.windows
     import shapely
+    from rasterio.crs import CRS
     from shapely.geometry import box, shape
 
     from nadare.analysis.maps import plot_map
-    from nadare.io.gis import read_dem, read_features
+    from nadare.io.gis import read_dem, read_features, with_crs
 
     dest = REPO / "docs" / "figures"
     dest.mkdir(parents=True, exist_ok=True)
@@ -329,27 +331,33 @@ def doc_figures(results: Path, crop, tag: str) -> list[Path]:
     scenario = json.loads((results / "run.json").read_text())
     written = []
 
-    full = read_dem(INPUTS / "avaKot.asc", (177300.0, 376400.0, 178900.0, 378700.0))
-    written.append(
-        plot_map(
-            dest / "avakot_overview.png",
-            full,
-            None,
-            "avaKot: inputs and the crop of the coarse run",
-            "",
-            outlines=[
-                (rel, "white", "release REL/relKot.shp"),
-                (ent, "cyan", "entrainment ENT"),
-                (box(*crop), "red", "crop of the run"),
-            ],
-            lines=[
-                (path, "yellow", "path LINES/path_aimec.shp"),
-                (dam, "black", "dam DAM/dam.shp"),
-            ],
+    run_crs = CRS.from_epsg(EPSG)  # the .asc has no .prj: the shapefiles' CRS
+    if tag == "coarse":
+        full = with_crs(
+            read_dem(INPUTS / "avaKot.asc", (177300.0, 376400.0, 178900.0, 378700.0)), run_crs
         )
-    )
+        written.append(
+            plot_map(
+                dest / "avakot_overview.png",
+                full,
+                None,
+                "avaKot: inputs and the crop of the coarse run (examples/avakot/avakot.toml)",
+                "",
+                outlines=[
+                    (rel, "white", "release REL/relKot.shp"),
+                    (ent, "cyan", "entrainment ENT/entKot.shp"),
+                    (box(*crop), "red", "crop_m of the coarse run"),
+                ],
+                lines=[
+                    (path, "yellow", "path LINES/path_aimec.shp"),
+                    (dam, "black", "dam DAM/dam.shp (crest)"),
+                ],
+            )
+        )
 
-    dem = read_dem(INPUTS / "avaKot.asc", tuple(crop))
+    # coarse run: the crop's lower part (the flow, the entrainment area, the gully head)
+    view = tuple(crop) if tag == "full" else (crop[0], crop[1], crop[2], crop[1] + 220.0)
+    dem = with_crs(read_dem(INPUTS / "avaKot.asc", view), run_crs)
     files = _raster_files(results)
     extents = []
     ext = results / "extent.geojson"
@@ -371,7 +379,9 @@ def doc_figures(results: Path, crop, tag: str) -> list[Path]:
         ("pft", "peak flow thickness (m)", [0.1, 0.5, 1.0, 1.5, 2.0]),
     ):
         with rasterio.open(files[name]) as r:
-            data = r.read(1, masked=True).filled(np.nan).astype(float)
+            win = rasterio.windows.from_bounds(*dem.bounds, transform=r.transform)
+            data = r.read(1, window=win.round_offsets().round_lengths(), masked=True)
+            data = data.filled(np.nan).astype(float)
         data = np.where(data > 0, data, np.nan)
         outl = [(rel, "white", "release (shapefile)"), (ent, "cyan", "entrainment ENT")]
         if run_release is not None:

@@ -6,7 +6,8 @@ Peak fields (AvaFrame / RAMMS convention), updated after every step on the outpu
 ``pft`` peak flow thickness (m), normal to the slope = max over time of the fluid volume
 in a cell divided by the cell's surface area (plan area / cosθ); ``pfv`` peak flow
 velocity (m/s) = max |u| of the particles in the cell; ``ppr`` peak pressure (kPa) =
-max ρ|u|²/1000. ``deposit`` is the flow thickness at the end of the run.
+max ρ|u|²/1000. ``deposit`` is the thickness of the snow (flowing + deposited) at the end
+of the run, ``erosion`` the depth of snow cover eroded (at the cover's original place).
 """
 
 from __future__ import annotations
@@ -79,6 +80,11 @@ class TerrainWriter:
         self.peak_force = np.zeros(len(names))
         self.peak_time = np.zeros(len(names))
         self.extent_times = sorted(scenario.output.extent_times_s)
+        # the snow cover at t = 0 (ids as given by build_particles: fluid first, then the
+        # static particles in order), for the erosion-depth raster
+        cover = np.flatnonzero(terrain.static_kind == Kind.ERODIBLE)
+        self.cover_ids = terrain.fluid.shape[0] + cover.astype(np.int64)
+        self.cover_xy = terrain.static[cover]
         self.extents: list[tuple[object, dict]] = []
         self.front = (float("nan"), float("nan"))  # (t, s)
         self.front_speed = float("nan")
@@ -265,19 +271,31 @@ class TerrainWriter:
     def finish(self, sim) -> dict:
         """Write rasters, extent GeoJSON and maps; returns the summary for run.json."""
         p = sim.particles
-        fluid = p.kind == Kind.FLUID
-        pos = p.position[fluid]
+        snow = (p.kind == Kind.FLUID) | (p.kind == Kind.DEPOSITED)
+        pos = p.position[snow]
         x = pos[:, 0]
         y = pos[:, 1] if self.dim == 3 else np.zeros_like(x)
         deposit = rasterize_sum(x, y, np.full(x.size, self.volume), self.grid) / self.cell_area
+        # erosion depth: cover particles of t = 0 that are no longer cover, where they were
+        still = p.id[p.kind == Kind.ERODIBLE]
+        gone = ~np.isin(self.cover_ids, still)
+        ex = self.cover_xy[gone, 0]
+        ey = self.cover_xy[gone, 1] if self.dim == 3 else np.zeros_like(ex)
+        erosion = rasterize_sum(ex, ey, np.full(ex.size, self.volume), self.grid) / self.cell_area
         out = {}
         nodata = ~np.isfinite(self.grid.data)
         fields = {
             "pft": (self.pft, "peak flow thickness (m)", self.s.output.thickness_levels_m),
             "pfv": (self.pfv, "peak flow velocity (m/s)", self.s.output.speed_levels_m_s),
             "ppr": (self.ppr, "peak pressure (kPa)", self.s.output.pressure_levels_kpa),
-            "deposit": (deposit, "flow thickness at the end (m)", self.s.output.thickness_levels_m),
+            "deposit": (
+                deposit,
+                "snow thickness at the end, flowing + deposited (m)",
+                self.s.output.thickness_levels_m,
+            ),
         }
+        if self.cover_ids.size:
+            fields["erosion"] = (erosion, "erosion depth (m)", self.s.output.thickness_levels_m)
         folder = self.results.file("rasters")
         folder.mkdir(exist_ok=True)
         for name, (data, label, levels) in fields.items():
