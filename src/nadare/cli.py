@@ -1,4 +1,4 @@
-"""Command line: ``nadare run | validate | scenarios`` (SPEC §6)."""
+"""Command line: ``nadare run | validate | scenarios | report`` (SPEC §6)."""
 
 from __future__ import annotations
 
@@ -42,15 +42,29 @@ def run(
         Path | None, typer.Option("--resume", help="continue the run in this results directory")
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar or log")] = False,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(help="Dask scheduler address (tcp://host:8786) to run the variants on"),
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="local worker processes for variants (default: cores)")
+    ] = None,
 ) -> None:
-    """Run a scenario and write its results directory."""
+    """Run a scenario and write its results directory; a scenario with variants runs each
+    into OUT/<variant>/ and writes the comparison report in OUT/."""
     from nadare import runner
+    from nadare.scenario.load import load_scenario
 
+    name = scenario or DEFAULT_SCENARIO
     try:
         if resume is not None:
             path = runner.resume(resume, threads=threads, quiet=quiet)
         else:
-            path = runner.run(scenario or DEFAULT_SCENARIO, out, set_ or [], threads, quiet=quiet)
+            s = load_scenario(name, set_ or [])
+            if s.variants:
+                _compare(s, out, threads, scheduler, workers)
+                return
+            path = runner.run(s, out, None, threads, quiet=quiet)
     except ScenarioError as exc:
         _fail(str(exc))
     import json
@@ -87,6 +101,57 @@ def validate(
         f"  steps: ~{e['steps']}, run time: ~{e['run_time_s']:.0f} s on 2 cores "
         "(rough: from the benchmark cost per particle-step)"
     )
+
+
+def _compare(s, out, threads, scheduler, workers) -> None:
+    import json
+
+    from nadare.variants import DaskExecutor, LocalExecutor, run_comparison
+
+    out = Path(out) if out else Path("results") / s.name
+    executor = DaskExecutor(scheduler) if scheduler else LocalExecutor(workers)
+    typer.echo(
+        f"{s.name}: {len(s.variants)} variants "
+        f"({', '.join(v.name for v in s.variants)}) on {type(executor).__name__}"
+    )
+    try:
+        run_comparison(s, out, executor, threads=threads or 1)
+    finally:
+        if scheduler:
+            executor.close()
+    failed = 0
+    for v in s.variants:
+        info = json.loads((out / v.name / "run.json").read_text())
+        failed += info["status"] == "failed"
+        typer.echo(f"  {v.name}: {info['status']}: {info['reason']}")
+    typer.echo(f"comparison: {out / 'report.html'}")
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command()
+def report(
+    directory: Annotated[Path, typer.Argument(help="a results directory (a run or a comparison)")],
+) -> None:
+    """(Re)build report.md and report.html of a run, or of a comparison of variants."""
+    import json
+
+    from nadare.analysis.report import write_comparison, write_report
+
+    directory = Path(directory)
+    if (directory / "run.json").exists():
+        md, html = write_report(directory)
+    elif (directory / "variants.json").exists():
+        runs = {
+            k: Path(v)
+            for k, v in json.loads((directory / "variants.json").read_text())["variants"].items()
+        }
+        runs = {k: (v if v.exists() else directory / k) for k, v in runs.items()}
+        md, html = write_comparison(directory, runs, title=directory.name)
+    else:
+        _fail(f"{directory}: neither a run (run.json) nor a comparison (variants.json)")
+        return
+    typer.echo(f"wrote {md} and {html}")
 
 
 @app.command()

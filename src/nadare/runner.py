@@ -288,6 +288,7 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
         results.write_json("run.json", _summary(s, sim, threads, started))
         if s.output.figures and results.file("timeseries.csv").exists():
             plot_timeseries(results.path)
+        _report(results)
         log.info(
             "%s: %s — %s (%d steps, %.1f s wall)",
             s.name,
@@ -300,6 +301,16 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
         log.removeHandler(handler)
         handler.close()
     return results.path
+
+
+def _report(results: ResultsDirectory) -> None:
+    """report.md / report.html of the run (a report that fails never loses the run)."""
+    try:
+        from nadare.analysis.report import write_report
+
+        write_report(results.path)
+    except Exception as exc:  # noqa: BLE001 — the results are already written
+        log.warning("report not written: %s", exc)
 
 
 def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:

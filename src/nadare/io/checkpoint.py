@@ -39,9 +39,11 @@ def read_state(path: Path) -> dict[str, np.ndarray]:
     with h5py.File(path, "r") as f:
         if "state" in f:
             f["state"].visititems(
-                lambda name, obj: out.__setitem__(name, np.asarray(obj[...]))
-                if isinstance(obj, h5py.Dataset)
-                else None
+                lambda name, obj: (
+                    out.__setitem__(name, np.asarray(obj[...]))
+                    if isinstance(obj, h5py.Dataset)
+                    else None
+                )
             )
     return out
 

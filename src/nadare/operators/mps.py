@@ -325,8 +325,11 @@ def structure_forces(
                 for k in range(dim):
                     part[i, s, 0, k] += f * _delta(position, i, j, k, period)
             if r < re_laplacian:
-                w = cv * weight(r, re_laplacian) * nu_wall * mirror_factor(
-                    depth[j], wall_dist[i], beta_max
+                w = (
+                    cv
+                    * weight(r, re_laplacian)
+                    * nu_wall
+                    * mirror_factor(depth[j], wall_dist[i], beta_max)
                 )
                 for k in range(dim):
                     part[i, s, 1, k] += density * volume * w * velocity[i, k]

@@ -306,9 +306,7 @@ def build_step(s: Scenario, geo: Geometry) -> SemiImplicitStep:
     rheology = build_rheology(s)
     solver = make_solver(num.pressure_solver, num.pressure_tolerance, num.pressure_max_iterations)
     collision = Collision(num.collision_distance * num.spacing_m, num.collision_restitution)
-    return SemiImplicitStep(
-        geo.reference, settings, rheology, solver, collision, build_erosion(s)
-    )
+    return SemiImplicitStep(geo.reference, settings, rheology, solver, collision, build_erosion(s))
 
 
 def build_erosion(s: Scenario) -> ErosionDeposition | None:

@@ -196,6 +196,7 @@ class PileStructure(Strict):
 
     kind: Literal["piles"] = "piles"
     name: str
+    enabled: bool = True
     width_m: Positive
     height_m: Positive
     shape: Literal["square", "round"] = "square"
@@ -215,6 +216,7 @@ class DamStructure(Strict):
 
     kind: Literal["dam"] = "dam"
     name: str
+    enabled: bool = True
     crest_m: list[list[float]] | None = None
     file: str | None = None
     height_m: Positive | None = None
@@ -227,6 +229,7 @@ class WallStructure(Strict):
 
     kind: Literal["wall"] = "wall"
     name: str
+    enabled: bool = True
     line_m: list[list[float]]
     height_m: Positive
     side: Literal["left", "right"] = "left"
@@ -276,6 +279,14 @@ class Stop(Strict):
     kinetic_energy_fraction: Annotated[float, Field(gt=0, lt=1)] | None = None
     min_flowing: Annotated[int, Field(ge=0)] | None = None
     not_before_s: NonNegative = 0.0
+
+
+class Variant(Strict):
+    """One design of a comparison: a name and ``--set``-style overrides ("key=value")."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")]
+    set: list[str] = []
+    description: str = ""
 
 
 class Numerics(Strict):
@@ -359,6 +370,10 @@ class Scenario(Strict):
     erodible: Erodible | None = None
     erosion: ErosionModel | None = None
     stop: Stop = Stop()
+    variants: list[Variant] = Field(
+        default=[],
+        description="designs run as separate results directories plus one comparison",
+    )
     numerics: Numerics
     output: Output = Output()
     limits: Limits = Limits()

@@ -156,6 +156,8 @@ def _structures(s: Scenario, base: Surface, files_crs: list):
     solids: list[tuple[int, object]] = []
     for i, st in enumerate(s.structures):
         where = f"structures[{i}] ({st.name})"
+        if not st.enabled:
+            continue
         try:
             if st.kind == "piles":
                 solids.append(
@@ -284,7 +286,7 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
     plan_lo = np.array([xmin, ymin][: dim - 1])
     plan_hi = np.array([xmax, ymax][: dim - 1])
     if s.erodible is not None:
-        cover_layers = max(1, int(round(s.erodible.thickness_m / l0)))
+        cover_layers = _layers(s.erodible.thickness_m, l0, "erodible.thickness_m", notes)
         e = s.erodible
         pairs, ecrs, src = _polygons(e, "erodible")
         if ecrs is not None or e.file:
@@ -329,7 +331,7 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
             release_outlines.append(box(lo[0], lo[1], hi[0], hi[1]) if dim == 3 else None)
             polys = []
         elif r.x_m is not None:
-            n = max(1, int(round(r.thickness_m / l0)))
+            n = _layers(r.thickness_m, l0, f"{where}.thickness_m", notes)
             lo = np.array([r.x_m[0]] + ([r.y_m[0]] if dim == 3 else []))
             hi = np.array([r.x_m[1]] + ([r.y_m[1]] if dim == 3 else []))
             pts = _layer_fill(lattice, lo, hi, 1, n, cover_polys, cover_layers, s)
@@ -344,7 +346,7 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
                     raise ScenarioError(f"{where}: feature {k} has no thickness")
                 _check_inside(poly, surface, dem, f"{where} feature {k}")
                 bx = np.array(poly.bounds)
-                n = max(1, int(round(thick / l0)))
+                n = _layers(thick, l0, f"{where} feature {k} thickness", notes)
                 pts = _layer_fill(
                     lattice, bx[:2], bx[2:] + 1e-9, 1, n, cover_polys, cover_layers, s
                 )
@@ -429,6 +431,20 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
     for note in notes:
         log.warning(note)
     return geo
+
+
+def _layers(thickness: float, spacing: float, where: str, notes: list[str]) -> int:
+    """Whole particle layers for a thickness (at least one); a note when it rounds by more
+    than 5 % (the represented thickness is what the volume and the rasters see)."""
+    n = max(1, int(round(thickness / spacing)))
+    if abs(n * spacing - thickness) > 0.05 * thickness:
+        note = (
+            f"{where} = {thickness:g} m is represented by {n} layer(s) of l0 = {spacing:g} m "
+            f"= {n * spacing:g} m"
+        )
+        if note not in notes:
+            notes.append(note)
+    return n
 
 
 def _prepared(geoms: list):

@@ -1,0 +1,159 @@
+"""Variants of a scenario (designs, parameter lists) run through one executor interface.
+
+A scenario with ``[[variants]]`` runs each variant — the base scenario with the variant's
+``key=value`` overrides — into ``OUT/<variant>/`` and then writes one comparison in
+``OUT/`` (report.md, report.html, figures/). Executors: :class:`LocalExecutor` (worker
+processes on this machine, the default) and :class:`DaskExecutor` (a Dask distributed
+cluster, ``--scheduler ADDR``), behind :class:`Executor`. A variant whose results
+directory already holds a finished run of the same resolved scenario (same hash) is
+skipped, so a comparison can be rerun after adding a design or after a crash.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tomllib
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Protocol
+
+from pydantic import ValidationError
+
+from nadare.scenario.load import (
+    ScenarioError,
+    _format_error,
+    apply_overrides,
+    resolved_toml,
+    scenario_hash,
+)
+from nadare.scenario.schema import Scenario
+
+log = logging.getLogger("nadare")
+
+FINISHED = ("completed", "stopped")
+
+
+def expand(scenario: Scenario) -> list[tuple[str, Scenario]]:
+    """(name, scenario) per variant: the base (its variants removed) with the overrides."""
+    base = scenario.model_dump(mode="json", exclude_none=True)
+    base.pop("variants", None)
+    out = []
+    for v in scenario.variants:
+        data = apply_overrides(json.loads(json.dumps(base)), v.set, f"variant {v.name}")
+        data["name"] = f"{scenario.name}-{v.name}"
+        if v.description:
+            data["description"] = f"{scenario.description} — {v.description}".strip(" —")
+        try:
+            out.append((v.name, Scenario.model_validate(data)))
+        except ValidationError as exc:
+            raise ScenarioError(_format_error(exc, f"variant '{v.name}'")) from None
+    return out
+
+
+def run_variant(toml_text: str, out: str, threads: int | None) -> str:
+    """Run one resolved scenario (TOML text) into ``out``; the unit of work of executors
+    (a plain top-level function so that it pickles for worker processes and Dask)."""
+    from nadare.runner import run
+
+    scenario = Scenario.model_validate(tomllib.loads(toml_text))
+    return str(run(scenario, out=Path(out), threads=threads, quiet=True, progress=False))
+
+
+class Executor(Protocol):
+    def map(self, fn: Callable, *iterables: Iterable) -> list:
+        """fn applied to the items, results in order."""
+
+
+class LocalExecutor:
+    """Worker processes on this machine (``workers`` of them)."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers
+
+    def map(self, fn: Callable, *iterables: Iterable) -> list:
+        items = list(zip(*iterables, strict=True))
+        if not items:
+            return []
+        workers = self.workers or min(len(items), os.cpu_count() or 1)
+        if workers <= 1 or len(items) == 1:
+            return [fn(*args) for args in items]
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(fn, *args) for args in items]
+            return [f.result() for f in futures]
+
+
+class DaskExecutor:
+    """A Dask distributed cluster: ``address`` of its scheduler (tcp://host:8786) or a
+    ``distributed.Client``; the workers need nadare installed and the input files."""
+
+    def __init__(self, address) -> None:
+        from distributed import Client
+
+        self.client = address if isinstance(address, Client) else Client(address)
+        self.own = not isinstance(address, Client)
+
+    def map(self, fn: Callable, *iterables: Iterable) -> list:
+        items = list(zip(*iterables, strict=True))
+        futures = [self.client.submit(fn, *args, pure=False) for args in items]
+        return self.client.gather(futures)
+
+    def close(self) -> None:
+        if self.own:
+            self.client.close()
+
+
+def finished(directory: Path, scenario: Scenario) -> bool:
+    """Whether ``directory`` holds a finished run of exactly this scenario."""
+    from nadare.scenario.build import resolve
+
+    info = Path(directory) / "run.json"
+    if not info.exists():
+        return False
+    data = json.loads(info.read_text())
+    return data.get("status") in FINISHED and data.get("scenario_sha256") == scenario_hash(
+        resolve(scenario)
+    )
+
+
+def run_comparison(
+    scenario: Scenario,
+    out: Path,
+    executor: Executor | None = None,
+    threads: int | None = 1,
+) -> Path:
+    """Run every variant of ``scenario`` into ``out/<variant>`` and write the comparison
+    report in ``out``; returns ``out``."""
+    from nadare.scenario.build import resolve
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    variants = expand(scenario)
+    for _, s in variants:  # every variant must build before anything runs
+        resolve(s)
+    todo = [(n, s) for n, s in variants if not finished(out / n, s)]
+    for n, _ in variants:
+        if all(n != m for m, _ in todo):
+            log.info("variant %s: finished run found in %s, skipped", n, out / n)
+    executor = executor or LocalExecutor()
+    texts = [resolved_toml(resolve(s)) for _, s in todo]
+    dirs = [str(out / n) for n, _ in todo]
+    executor.map(run_variant, texts, dirs, [threads] * len(todo))
+    from nadare.analysis.report import write_comparison
+
+    write_comparison(out, {n: out / n for n, _ in variants}, title=scenario.name)
+    (out / "variants.json").write_text(
+        json.dumps(
+            {
+                "scenario": scenario.name,
+                "variants": {n: str(out / n) for n, _ in variants},
+                "ran": [n for n, _ in todo],
+                "executor": type(executor).__name__,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    return out
