@@ -42,6 +42,9 @@ def test_erosion_when_pressure_exceeds_strength():
     assert np.all(p.velocity[1] == 0.0)  # the entrained particle starts at rest
     p = pair(0.95 * threshold, 3.0)  # below the strength, fast: nothing happens
     assert apply(p) == (0, 0) and p.kind[1] == Kind.ERODIBLE
+    # a particle that has not moved since it was entrained does not erode (no chain
+    # reaction through the cover ahead of the flow)
+    assert apply(pair(5 * threshold, 0.1, mobile=0)) == (0, 0)
 
 
 def test_deposition_only_when_slow_and_in_contact():
@@ -64,6 +67,7 @@ def test_fixed_strength_and_shared_erodible():
     pos = np.array([[-0.5 * L0, L0], [0.5 * L0, L0], [0.0, 0.0]])
     p = Particles.from_arrays(pos, np.array([Kind.FLUID, Kind.FLUID, Kind.ERODIBLE], np.int8))
     p.pressure[:2] = 1000.0
+    p.velocity[:2] = [2.0, 0.0]
     p.extra["wall_depth"] = np.array([0.0, 0.0, 0.5 * L0])
     assert apply(p) == (1, 0)
     assert np.count_nonzero(p.kind == Kind.FLUID) == 3

@@ -11,9 +11,12 @@ against the shear strength τ0 = c + p_i tanφ (the Bingham yield value; or a fi
     τ0 ≥ p_i and |u_i| < u_dep → deposition: particle i becomes DEPOSITED (at rest);
     otherwise                 → nothing.
 
-Airborne particles have no bed contact, so they never deposit. A particle deposits only
-once it has moved: it must have been faster than u_dep since it last started flowing
-(``extra["mobile"]``). Without that rule an eroded particle, which starts at rest with
+Airborne particles have no bed contact, so they never deposit. A particle erodes or
+deposits only once it has moved: it must have been faster than u_dep since it last
+started flowing (``extra["mobile"]``). Without that rule for erosion, a particle just
+entrained — at rest inside the cover, where the pressure equation gives it p > τ0 —
+erodes its neighbour, which erodes the next: erosion ran through the whole cover ahead
+of the flow at 12 m/s in a 2D test. Without that rule an eroded particle, which starts at rest with
 p = 0, redeposits at the next step: in a 2D run on a 35° slope 145,000 erosion and
 144,000 deposition events flickered among 1,000 particles in 700 steps. Kinds are swapped, never
 created or deleted: FLUID + DEPOSITED + ERODIBLE is invariant. Each erodible particle is
@@ -91,7 +94,7 @@ def _criteria(
         if speed2 >= speed_threshold * speed_threshold:
             mobile[i] = 1
         if tau0 < p:
-            if erosion and nearest >= 0:
+            if erosion and nearest >= 0 and mobile[i]:
                 erode_out[nearest] = True
                 n_erode += 1
         elif deposition and mobile[i] and speed2 < speed_threshold * speed_threshold:
