@@ -14,7 +14,10 @@ from nadare.scenario.load import builtin_names
 
 @pytest.mark.parametrize("name", builtin_names())
 def test_builtin_scenario_runs_two_steps(tmp_path, name):
-    overrides = ["numerics.spacing_m=0.02"] if name == "dambreak-3d" else []
+    overrides = {
+        "dambreak-3d": ["numerics.spacing_m=0.02"],
+        "piles-42deg": ["output.timeseries_interval_s=0"],
+    }.get(name, [])
     out = runner.run(name, tmp_path, overrides, max_steps=2, quiet=True, progress=False)
     info = run_json(out)
     assert info["status"] == "interrupted" and info["steps"] == 2

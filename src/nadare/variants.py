@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
 import os
 import tomllib
 from collections.abc import Callable, Iterable
@@ -80,7 +81,10 @@ class LocalExecutor:
         workers = self.workers or min(len(items), os.cpu_count() or 1)
         if workers <= 1 or len(items) == 1:
             return [fn(*args) for args in items]
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # spawn, not fork: forking a process whose numba thread pool is running crashes
+        # the children (seen in the test suite as BrokenProcessPool)
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             futures = [pool.submit(fn, *args) for args in items]
             return [f.result() for f in futures]
 
