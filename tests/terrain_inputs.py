@@ -38,34 +38,19 @@ def plane_dem(
         z[(xx >= a) & (xx <= c) & (yy >= b) & (yy <= d)] = -9999.0
     transform = from_origin(x0 - cell / 2, y0 + (rows - 1) * cell + cell / 2, cell, cell)
     path = Path(path)
-    if path.suffix == ".asc":
-        with rasterio.open(
-            path,
-            "w",
-            driver="AAIGrid",
-            height=rows,
-            width=cols,
-            count=1,
-            dtype="float64",
-            crs=crs,
-            transform=transform,
-            nodata=-9999.0,
-        ) as ds:
-            ds.write(z, 1)
-    else:
-        with rasterio.open(
-            path,
-            "w",
-            driver="GTiff",
-            height=rows,
-            width=cols,
-            count=1,
-            dtype="float64",
-            crs=crs,
-            transform=transform,
-            nodata=-9999.0,
-        ) as ds:
-            ds.write(z, 1)
+    with rasterio.open(
+        path,
+        "w",
+        driver="AAIGrid" if path.suffix == ".asc" else "GTiff",
+        height=rows,
+        width=cols,
+        count=1,
+        dtype="float64",
+        crs=crs,
+        transform=transform,
+        nodata=-9999.0,
+    ) as ds:
+        ds.write(z, 1)
     return path
 
 

@@ -33,39 +33,21 @@ import numpy as np  # noqa: E402
 import tomli_w  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[1] / "tests"))
+
+from test_erosion import slope_scenario  # noqa: E402
+
 SPACING = {2: 0.125, 3: 0.25}
 END = 20.0
 
 
 def scenario(dim: int, full: bool) -> dict:
-    sc = {
-        "name": f"stop{dim}d-{'full' if full else 'bingham'}",
-        "dimension": dim,
-        "material": {
-            "rheology": "bingham-dilatant" if full else "bingham",
-            "wall_viscosity_m2_s": 0.0625,
-        },
-        "domain": {
-            "kind": "terrain",
-            "surface": {
-                "kind": "plane-runout",
-                "slope_deg": 35.0,
-                "slope_length_m": 20.0,
-                "runout_length_m": 60.0,
-                "transition_radius_m": 5.0,
-            },
-        },
-        "release": [{"kind": "layer", "x_m": [1.0, 5.0], "thickness_m": 1.0}],
-        "erodible": {"thickness_m": 0.25, "x_m": [4.0, 16.0]},
-        "erosion": {"erosion": True, "deposition": full},
-        "stop": {"kinetic_energy_fraction": 0.01, "not_before_s": 1.0} if full else {},
-        "numerics": {"spacing_m": SPACING[dim], "end_time_s": END, "max_dt_s": 0.01},
-        "output": {"snapshot_interval_s": 1.0, "timeseries_interval_s": 0.1},
-    }
-    if dim == 3:
-        sc["domain"]["periodic"] = ["y"]
-        sc["domain"]["surface"]["width_m"] = 2.0
-        sc["release"][0]["y_m"] = [0.0, 2.0]
+    """The case of tests/test_erosion.py, with snapshots and a coarser time series."""
+    sc = slope_scenario(dim, "bingham-dilatant" if full else "bingham", full, END, SPACING[dim])
+    sc["name"] = f"stop{dim}d-{'full' if full else 'bingham'}"
+    if not full:
+        sc["stop"] = {}
+    sc["output"] = {"snapshot_interval_s": 1.0, "timeseries_interval_s": 0.1}
     return sc
 
 

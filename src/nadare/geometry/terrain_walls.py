@@ -493,7 +493,7 @@ class TerrainBoundary:
         gone = self.outside(particles)
         removed = int(gone.sum())
         if removed:
-            keep_particles(particles, ~gone)
+            particles.reorder(~gone)
             first = self.lost == 0
             self.lost += removed
             (log.warning if first else log.debug)(
@@ -521,14 +521,3 @@ class TerrainBoundary:
                 f"at {np.round(pos[i], 3).tolist()} m, bed at {h[i]:.3f} m)"
             )
         return None
-
-
-def keep_particles(particles: Particles, keep: np.ndarray) -> None:
-    """Drop the particles where ``keep`` is False (every per-particle array)."""
-    particles.position = np.ascontiguousarray(particles.position[keep])
-    particles.velocity = np.ascontiguousarray(particles.velocity[keep])
-    particles.pressure = np.ascontiguousarray(particles.pressure[keep])
-    particles.kind = np.ascontiguousarray(particles.kind[keep])
-    particles.id = np.ascontiguousarray(particles.id[keep])
-    for key, value in particles.extra.items():
-        particles.extra[key] = np.ascontiguousarray(value[keep])

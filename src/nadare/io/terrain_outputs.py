@@ -87,7 +87,6 @@ class TerrainWriter:
         self.cover_xy = terrain.static[cover]
         self.extents: list[tuple[object, dict]] = []
         self.front = (float("nan"), float("nan"))  # (t, s)
-        self.front_speed = float("nan")
         self.last_row = -np.inf
         gate_cols = (
             ["t"]

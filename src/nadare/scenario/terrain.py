@@ -259,7 +259,6 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
             raise ScenarioError(f"structures[{i}] ({s.structures[i].name}): {exc}") from None
         parts.append(p)
         ids.append(i)
-    dam_index = {id(d): i for i, d in dams}
 
     def structure_of(x, y):
         out = np.full(np.size(x), -1, dtype=np.int32)
@@ -271,7 +270,6 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
             out[np.nan_to_num(top, nan=-np.inf) > b + 1e-6] = i
         return out
 
-    del dam_index
     for _i, d in dams:
         try:
             outlines.append(d.footprint(base.height, l0))
@@ -294,7 +292,7 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
         cover_polys = [p for p, _ in pairs]
         lay = lattice.layers(plan_lo, plan_hi, 1, cover_layers, above=True)
         keep = np.ones(lay.position.shape[0], bool)
-        plan = _plan_of(lay.position, lattice, cover_layers, dim)
+        plan = _plan(lay.position, dim)
         if cover_polys:
             keep &= _inside(cover_polys, plan)
         elif e.x_m is not None:
@@ -350,7 +348,7 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
                 pts = _layer_fill(
                     lattice, bx[:2], bx[2:] + 1e-9, 1, n, cover_polys, cover_layers, s
                 )
-                plan = _plan_of_fluid(pts, lattice, dim)
+                plan = _plan(pts, dim)
                 blocks.append(pts[shapely.contains_xy(poly, plan[:, 0], plan[:, 1])])
                 polys.append(poly)
             pts = np.concatenate(blocks) if blocks else np.zeros((0, dim))
@@ -455,19 +453,12 @@ def _prepared(geoms: list):
     return g
 
 
-def _plan_of(position, lattice, layers, dim):
-    """Plan points of layered particles (their column's foot), approximately: the
-    particle position minus its normal offset — for filtering by polygons the particle's
-    own plan position is close enough (offset < layers·l0·sinθ)."""
-    return (
-        position[:, : dim - 1]
-        if dim == 3
-        else np.column_stack([position[:, 0], np.zeros(len(position))])
-    )
-
-
-def _plan_of_fluid(pts, lattice, dim):
-    return _plan_of(pts, lattice, 0, dim)
+def _plan(position: np.ndarray, dim: int) -> np.ndarray:
+    """(x, y) of particles (y = 0 in 2D), for filtering by polygons: a layered particle's
+    own plan position is within layers·l0·sinθ of its column's foot, close enough."""
+    if dim == 3:
+        return position[:, :2]
+    return np.column_stack([position[:, 0], np.zeros(len(position))])
 
 
 def _layer_fill(lattice, lo, hi, first, last, cover_polys, cover_layers, s) -> np.ndarray:
@@ -480,8 +471,8 @@ def _layer_fill(lattice, lo, hi, first, last, cover_polys, cover_layers, s) -> n
         return lattice.layers(lo, hi, first, last, above=True).position
     bare = lattice.layers(lo, hi, first, last, above=True)
     covered = lattice.layers(lo, hi, first + cover_layers, last + cover_layers, above=True)
-    plan_b = _plan_of(bare.position, lattice, 0, lattice.dim)
-    plan_c = _plan_of(covered.position, lattice, 0, lattice.dim)
+    plan_b = _plan(bare.position, lattice.dim)
+    plan_c = _plan(covered.position, lattice.dim)
     if cover_polys:
         in_b = _inside(cover_polys, plan_b)
         in_c = _inside(cover_polys, plan_c)
@@ -505,9 +496,6 @@ def _check_inside(poly, surface: Surface, dem: Raster | None, where: str) -> Non
             f"[{xmin:.3f}, {ymin:.3f}, {xmax:.3f}, {ymax:.3f}] m"
         )
     if dem is not None:
-        pts = np.asarray(poly.exterior.coords)[:, :2]
-        inner = shapely.points(pts)
-        del inner
         xs = np.linspace(poly.bounds[0], poly.bounds[2], 40)
         ys = np.linspace(poly.bounds[1], poly.bounds[3], 40)
         xx, yy = np.meshgrid(xs, ys)

@@ -75,7 +75,8 @@ class Particles:
         return int(np.count_nonzero(self.kind == kind))
 
     def reorder(self, order: np.ndarray) -> None:
-        """Permute every per-particle array by ``order`` (for memory locality)."""
+        """Index every per-particle array by ``order``: a permutation (for memory
+        locality) or a boolean mask (to drop particles)."""
         self.position = np.ascontiguousarray(self.position[order])
         self.velocity = np.ascontiguousarray(self.velocity[order])
         self.pressure = np.ascontiguousarray(self.pressure[order])
