@@ -13,7 +13,7 @@ from nadare.operators.mps import (
     velocity_divergence,
     viscous_acceleration,
 )
-from nadare.operators.neighbors import build_neighbor_list
+from nadare.operators.neighbors import build_neighbor_list, sub_list
 
 
 @pytest.fixture(params=[2, 3])
@@ -40,6 +40,28 @@ def test_neighbor_list_matches_brute_force(lattice):
         expected = set(np.flatnonzero((d[i] < nb.radius) & (d[i] > 0)))
         got = set(nb.index[nb.offset[i] : nb.offset[i + 1]].tolist())
         assert got == expected
+
+
+def test_sub_list_is_the_list_at_the_shorter_radius(lattice):
+    dim, l0, pts, ref, nb, _ = lattice
+    near = sub_list(nb, pts, ref.re_density)
+    direct = build_neighbor_list(pts, ref.re_density)
+    assert near.radius == ref.re_density and near.pairs == direct.pairs < nb.pairs
+    for i in range(0, pts.shape[0], 5):
+        got = near.index[near.offset[i] : near.offset[i + 1]]
+        want = direct.index[direct.offset[i] : direct.offset[i + 1]]
+        assert set(got.tolist()) == set(want.tolist())
+
+
+def test_rows_only_for_allowed_particles(lattice):
+    dim, l0, pts, ref, nb, _ = lattice
+    allowed = (np.arange(pts.shape[0]) % 3 != 0).astype(np.uint8)
+    part = build_neighbor_list(pts, nb.radius, None, allowed=allowed)
+    has_row = np.diff(part.offset) > 0
+    assert not has_row[allowed == 0].any() and has_row[allowed == 1].all()
+    i = int(np.flatnonzero(allowed)[0])
+    full = set(nb.index[nb.offset[i] : nb.offset[i + 1]].tolist())
+    assert set(part.index[part.offset[i] : part.offset[i + 1]].tolist()) == full
 
 
 def test_seeded_rows_only_near_seed(lattice):

@@ -1,8 +1,12 @@
 """Cell-linked-list neighbour search producing a CSR neighbour list (one per step).
 
-Particles are binned into cells of edge ≥ ``radius``; each particle looks at the 3^d
-surrounding cells. The list is built in two passes (count, then fill) so it never
-overflows and is deterministic: neighbour order follows a stable counting sort.
+Particles are binned into cells of edge ≥ ``radius / 2`` and sorted by cell; each row
+scans the 5^d surrounding cells (42 % fewer candidates than 3^d cells of edge
+``radius`` in 3D) over cell-sorted positions, so the inner loop streams through memory.
+The list is built in one scan: rows are processed in blocks, each block writes into a
+scratch buffer sized by an exact upper bound (the occupancy of the scanned cells), then
+the block is compacted. Neighbour order follows the cells (x fastest) and, within a
+cell, the stable sort — deterministic and independent of the thread count.
 The same code serves 2D and 3D (in 2D the third cell index is always 0). Periodic axes
 wrap the cell index and use minimum-image distances.
 """
@@ -14,7 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from nadare.operators.mps import _distance
+from nadare.operators.mps import _delta
+
+#: Cells per search radius along each axis: cells of edge radius / SPLIT, reach SPLIT.
+SPLIT = 2
+#: Rows per block of the one-pass scan (bounds the scratch memory to ~BLOCK · 5^d · ppc).
+BLOCK_ROWS = 8192
 
 
 @dataclass
@@ -38,20 +47,20 @@ class NeighborList:
 
 
 @njit(cache=True)
-def _grid(position, radius, box_lo, period):
+def _grid(position, edge_min, box_lo, period):
     """Cell origin, cell edge and cell counts per axis (3 entries; unused axes: 1 cell)."""
     n, dim = position.shape
     origin = np.zeros(3)
-    edge = np.full(3, radius)
+    edge = np.full(3, edge_min)
     dims = np.ones(3, dtype=np.int64)
     for k in range(dim):
         if period[k] > 0.0:
             origin[k] = box_lo[k]
-            dims[k] = max(int(period[k] / radius), 1)
+            dims[k] = max(int(period[k] / edge_min), 1)
             edge[k] = period[k] / dims[k]
             continue
-        lo = position[0, k]
-        hi = position[0, k]
+        lo = position[0, k] if n > 0 else 0.0
+        hi = lo
         for i in range(n):
             v = position[i, k]
             if v < lo:
@@ -59,116 +68,197 @@ def _grid(position, radius, box_lo, period):
             if v > hi:
                 hi = v
         origin[k] = lo
-        dims[k] = int((hi - lo) / radius) + 1
+        dims[k] = int((hi - lo) / edge_min) + 1
     return origin, edge, dims
 
 
-@njit(cache=True, inline="always")
-def _cell_of(position, i, origin, edge, dims):
-    dim = position.shape[1]
-    c = np.zeros(3, dtype=np.int64)
-    for k in range(dim):
-        v = int((position[i, k] - origin[k]) / edge[k])
-        c[k] = min(max(v, 0), dims[k] - 1)
-    return c[0], c[1], c[2]
+@njit(cache=True)
+def _cells(position, origin, edge, dims):
+    """(n, 3) integer cell coordinates of every particle (unused axes 0)."""
+    n, dim = position.shape
+    cell = np.zeros((n, 3), dtype=np.int64)
+    for i in range(n):
+        for k in range(dim):
+            v = int((position[i, k] - origin[k]) / edge[k])
+            cell[i, k] = min(max(v, 0), dims[k] - 1)
+    return cell
 
 
 @njit(cache=True)
 def cell_keys(position: np.ndarray, radius: float, box_lo: np.ndarray, period: np.ndarray):
     """Linear cell index of every particle for cells of edge ≥ ``radius`` (m)."""
     origin, edge, dims = _grid(position, radius, box_lo, period)
-    n = position.shape[0]
-    keys = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        cx, cy, cz = _cell_of(position, i, origin, edge, dims)
-        keys[i] = cx + dims[0] * (cy + dims[1] * cz)
-    return keys
+    cell = _cells(position, origin, edge, dims)
+    return cell[:, 0] + dims[0] * (cell[:, 1] + dims[1] * cell[:, 2])
 
 
 @njit(cache=True)
-def _bin(position, radius, box_lo, period):
-    origin, edge, dims = _grid(position, radius, box_lo, period)
-    keys = cell_keys(position, radius, box_lo, period)
+def _bin(position, edge_min, box_lo, period):
+    """Cells of edge ≥ ``edge_min``; particles sorted by cell (counting sort, stable)."""
+    origin, edge, dims = _grid(position, edge_min, box_lo, period)
+    cell = _cells(position, origin, edge, dims)
+    n = position.shape[0]
     ncell = dims[0] * dims[1] * dims[2]
     start = np.zeros(ncell + 1, dtype=np.int64)
-    for i in range(keys.shape[0]):
-        start[keys[i] + 1] += 1
+    for i in range(n):
+        start[cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2]) + 1] += 1
     for c in range(ncell):
         start[c + 1] += start[c]
     fill = start[:-1].copy()
-    order = np.empty(keys.shape[0], dtype=np.int64)
-    for i in range(keys.shape[0]):
-        c = keys[i]
+    order = np.empty(n, dtype=np.int32)
+    for i in range(n):
+        c = cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
         order[fill[c]] = i
         fill[c] += 1
-    return origin, edge, dims, start, order
+    return dims, cell, start, order
 
 
 @njit(cache=True, inline="always")
-def _span(c, nc, periodic):
+def _span(c, nc, periodic, reach):
     """First cell offset and count of the cells to visit along one axis."""
     if periodic:
-        if nc >= 3:
-            return c - 1, 3
+        if nc >= 2 * reach + 1:
+            return c - reach, 2 * reach + 1
         return 0, nc
-    lo = max(c - 1, 0)
-    return lo, min(c + 1, nc - 1) - lo + 1
+    lo = max(c - reach, 0)
+    return lo, min(c + reach, nc - 1) - lo + 1
 
 
 @njit(cache=True)
-def _rows_near(position, origin, edge, dims, period, seed):
-    """1 for particles in a cell adjacent to a cell holding a seed particle."""
-    n = position.shape[0]
+def _rows_near(cell, dims, period, seed, allowed, reach):
+    """1 for allowed particles in a cell within ``reach`` cells of a seed particle."""
+    n = cell.shape[0]
     marked = np.zeros(dims[0] * dims[1] * dims[2], dtype=np.uint8)
-    px, py, pz = period[0] > 0, period[1] > 0, (period.shape[0] == 3 and period[2] > 0)
+    px, py, pz = (
+        period[0] > 0,
+        period.shape[0] > 1 and period[1] > 0,
+        period.shape[0] == 3 and period[2] > 0,
+    )
     for i in range(n):
         if not seed[i]:
             continue
-        cx, cy, cz = _cell_of(position, i, origin, edge, dims)
-        z0, nz = _span(cz, dims[2], pz)
-        y0, ny = _span(cy, dims[1], py)
-        x0, nx = _span(cx, dims[0], px)
+        z0, nz = _span(cell[i, 2], dims[2], pz, reach)
+        y0, ny = _span(cell[i, 1], dims[1], py, reach)
+        x0, nx = _span(cell[i, 0], dims[0], px, reach)
         for z in range(z0, z0 + nz):
             for y in range(y0, y0 + ny):
                 for x in range(x0, x0 + nx):
-                    c = (x % dims[0]) + dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
-                    marked[c] = 1
+                    marked[(x % dims[0]) + dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))] = 1
     rows = np.zeros(n, dtype=np.uint8)
     for i in range(n):
-        cx, cy, cz = _cell_of(position, i, origin, edge, dims)
-        rows[i] = marked[cx + dims[0] * (cy + dims[1] * cz)]
+        if allowed[i]:
+            rows[i] = marked[cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])]
     return rows
 
 
 @njit(parallel=True, cache=True)
-def _scan(position, radius, origin, edge, dims, start, order, rows, period, offset, index, fill):
-    n = position.shape[0]
-    px, py, pz = period[0] > 0, period[1] > 0, (period.shape[0] == 3 and period[2] > 0)
-    for i in prange(n):
-        if not rows[i]:
-            if not fill:
-                offset[i + 1] = 0
-            continue
-        cx, cy, cz = _cell_of(position, i, origin, edge, dims)
-        z0, nz = _span(cz, dims[2], pz)
-        y0, ny = _span(cy, dims[1], py)
-        x0, nx = _span(cx, dims[0], px)
-        count = 0
-        write = offset[i]
+def _upper_bounds(rows, cell, dims, start, period, reach):
+    """Occupancy of the cells each row scans: an upper bound of its neighbour count."""
+    m = rows.shape[0]
+    bound = np.zeros(m, dtype=np.int64)
+    px, py, pz = (
+        period[0] > 0,
+        period.shape[0] > 1 and period[1] > 0,
+        period.shape[0] == 3 and period[2] > 0,
+    )
+    for r in prange(m):
+        i = rows[r]
+        z0, nz = _span(cell[i, 2], dims[2], pz, reach)
+        y0, ny = _span(cell[i, 1], dims[1], py, reach)
+        x0, nx = _span(cell[i, 0], dims[0], px, reach)
+        total = 0
         for z in range(z0, z0 + nz):
             for y in range(y0, y0 + ny):
+                base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
                 for x in range(x0, x0 + nx):
-                    c = (x % dims[0]) + dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
+                    c = (x % dims[0]) + base
+                    total += start[c + 1] - start[c]
+        bound[r] = total
+    return bound
+
+
+@njit(parallel=True, cache=True)
+def _scan_block(
+    position,
+    sorted_pos,
+    order,
+    rank,
+    rows,
+    cell,
+    dims,
+    start,
+    period,
+    reach,
+    radius,
+    first,
+    buf,
+    counts,
+):
+    """Neighbours of rows[r] for r in the block into buf[first[r] …]; counts[r] found.
+
+    ``sorted_pos`` are the positions in cell order (``order``); ``rank`` its inverse.
+    """
+    m = rows.shape[0]
+    dim = sorted_pos.shape[1]
+    px, py, pz = (
+        period[0] > 0,
+        period.shape[0] > 1 and period[1] > 0,
+        period.shape[0] == 3 and period[2] > 0,
+    )
+    for r in prange(m):
+        i = rows[r]
+        z0, nz = _span(cell[i, 2], dims[2], pz, reach)
+        y0, ny = _span(cell[i, 1], dims[1], py, reach)
+        x0, nx = _span(cell[i, 0], dims[0], px, reach)
+        own = rank[i]
+        xi0 = position[i, 0]
+        xi1 = position[i, 1]
+        xi2 = position[i, 2] if dim == 3 else 0.0
+        write = first[r]
+        count = 0
+        for z in range(z0, z0 + nz):
+            for y in range(y0, y0 + ny):
+                base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
+                for x in range(x0, x0 + nx):
+                    c = (x % dims[0]) + base
                     for s in range(start[c], start[c + 1]):
-                        j = order[s]
-                        if j == i:
+                        if s == own:
                             continue
-                        if _distance(position, i, j, period) < radius:
-                            if fill:
-                                index[write + count] = j
+                        d = sorted_pos[s, 0] - xi0
+                        if period[0] > 0.0:
+                            if d > 0.5 * period[0]:
+                                d -= period[0]
+                            elif d < -0.5 * period[0]:
+                                d += period[0]
+                        r2 = d * d
+                        d = sorted_pos[s, 1] - xi1
+                        if period[1] > 0.0:
+                            if d > 0.5 * period[1]:
+                                d -= period[1]
+                            elif d < -0.5 * period[1]:
+                                d += period[1]
+                        r2 += d * d
+                        if dim == 3:
+                            d = sorted_pos[s, 2] - xi2
+                            if period[2] > 0.0:
+                                if d > 0.5 * period[2]:
+                                    d -= period[2]
+                                elif d < -0.5 * period[2]:
+                                    d += period[2]
+                            r2 += d * d
+                        if np.sqrt(r2) < radius:
+                            buf[write + count] = order[s]
                             count += 1
-        if not fill:
-            offset[i + 1] = count
+        counts[r] = count
+
+
+@njit(parallel=True, cache=True)
+def _compact(buf, first, counts, out_first, index):
+    for r in prange(counts.shape[0]):
+        a = first[r]
+        b = out_first[r]
+        for k in range(counts[r]):
+            index[b + k] = buf[a + k]
 
 
 def _periodic(dim: int, period: np.ndarray | None, box_lo: np.ndarray | None):
@@ -183,28 +273,64 @@ def build_neighbor_list(
     seed: np.ndarray | None = None,
     period: np.ndarray | None = None,
     box_lo: np.ndarray | None = None,
+    allowed: np.ndarray | None = None,
 ) -> NeighborList:
     """Neighbours within ``radius`` (m), excluding the particle itself.
 
-    With a ``seed`` mask (n,) uint8, only particles within ``radius`` of a seed particle
-    (the fluid) get a row; the others have none. Every neighbour of a seed particle
-    still appears in the seed's row. This makes the cost follow the flow, not the walls.
-    ``period`` (d,) m and ``box_lo`` (d,) m describe periodic axes [lo, lo + period);
-    positions must already be wrapped into them.
+    With a ``seed`` mask (n,) uint8, only particles near a seed particle (the fluid: in a
+    cell within ``radius`` of a seed's cell, a superset of the particles within
+    ``radius``) get a row; the others have none. ``allowed`` (n,) uint8 further limits
+    the rows to particles whose own neighbours are ever read (not the inner wall
+    layers); every particle may still appear in other rows. This makes the cost follow
+    the flow, not the walls. ``period`` (d,) m and ``box_lo`` (d,) m describe periodic
+    axes [lo, lo + period); positions must already be wrapped into them.
     """
+    position = np.ascontiguousarray(position, dtype=np.float64)
     n, dim = position.shape
     period, box_lo = _periodic(dim, period, box_lo)
-    origin, edge, dims, start, order = _bin(position, radius, box_lo, period)
-    if seed is None:
-        rows = np.ones(n, dtype=np.uint8)
+    dims, cell, start, order = _bin(position, radius / SPLIT, box_lo, period)
+    if seed is None and allowed is None:
+        has_row = np.ones(n, dtype=np.uint8)
     else:
-        rows = _rows_near(position, origin, edge, dims, period, seed)
+        seed = np.ones(n, dtype=np.uint8) if seed is None else seed.astype(np.uint8)
+        allowed = np.ones(n, dtype=np.uint8) if allowed is None else allowed.astype(np.uint8)
+        has_row = _rows_near(cell, dims, period, seed, allowed, SPLIT)
+    rows = np.flatnonzero(has_row).astype(np.int64)
+    sorted_pos = position[order]
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n)
+    counts = np.zeros(n, dtype=np.int64)
+    blocks = []
+    for b in range(0, rows.shape[0], BLOCK_ROWS):
+        block = rows[b : b + BLOCK_ROWS]
+        bound = _upper_bounds(block, cell, dims, start, period, SPLIT)
+        first = np.zeros(block.shape[0], dtype=np.int64)
+        np.cumsum(bound[:-1], out=first[1:])
+        buf = np.empty(int(first[-1] + bound[-1]) if block.shape[0] else 0, dtype=np.int32)
+        found = np.zeros(block.shape[0], dtype=np.int64)
+        _scan_block(
+            position,
+            sorted_pos,
+            order,
+            rank,
+            block,
+            cell,
+            dims,
+            start,
+            period,
+            SPLIT,
+            radius,
+            first,
+            buf,
+            found,
+        )
+        counts[block] = found
+        blocks.append((block, first, found, buf))
     offset = np.zeros(n + 1, dtype=np.int64)
-    empty = np.empty(0, dtype=np.int32)
-    _scan(position, radius, origin, edge, dims, start, order, rows, period, offset, empty, False)
-    np.cumsum(offset, out=offset)
+    np.cumsum(counts, out=offset[1:])
     index = np.empty(int(offset[-1]), dtype=np.int32)
-    _scan(position, radius, origin, edge, dims, start, order, rows, period, offset, index, True)
+    for block, first, found, buf in blocks:
+        _compact(buf, first, found, offset[block], index)
     return NeighborList(radius=radius, offset=offset, index=index, period=period)
 
 
@@ -217,3 +343,53 @@ def locality_order(
     """A permutation that sorts particles by cell, so neighbours sit close in memory."""
     period, box_lo = _periodic(position.shape[1], period, box_lo)
     return np.argsort(cell_keys(position, radius, box_lo, period), kind="stable")
+
+
+@njit(parallel=True, cache=True)
+def _sub_counts(position, offset, index, period, radius, counts):
+    n, dim = position.shape
+    for i in prange(n):
+        c = 0
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            r2 = 0.0
+            for k in range(dim):
+                d = _delta(position, i, j, k, period)
+                r2 += d * d
+            if np.sqrt(r2) < radius:
+                c += 1
+        counts[i] = c
+
+
+@njit(parallel=True, cache=True)
+def _sub_fill(position, offset, index, period, radius, sub_offset, sub_index):
+    n, dim = position.shape
+    for i in prange(n):
+        w = sub_offset[i]
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            r2 = 0.0
+            for k in range(dim):
+                d = _delta(position, i, j, k, period)
+                r2 += d * d
+            if np.sqrt(r2) < radius:
+                sub_index[w] = j
+                w += 1
+
+
+def sub_list(neighbors: NeighborList, position: np.ndarray, radius: float) -> NeighborList:
+    """The pairs of ``neighbors`` closer than ``radius`` (m, ≤ its radius), same rows.
+
+    Operators with the short radius (number density, gradient, divergence at re = 2.1 l0)
+    read this instead of the Laplacian's list (re = 3.1 l0 in 3D: ~3.2× the pairs).
+    """
+    if radius >= neighbors.radius:
+        return neighbors
+    n = position.shape[0]
+    counts = np.zeros(n, dtype=np.int64)
+    _sub_counts(position, neighbors.offset, neighbors.index, neighbors.period, radius, counts)
+    offset = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=offset[1:])
+    index = np.empty(int(offset[-1]), dtype=np.int32)
+    _sub_fill(position, neighbors.offset, neighbors.index, neighbors.period, radius, offset, index)
+    return NeighborList(radius=radius, offset=offset, index=index, period=neighbors.period)
