@@ -102,19 +102,61 @@ def assemble_poisson(position, offset, index, period, active, unknown, re, lam, 
 
 
 @njit(parallel=True, cache=True)
-def _matvec(offset, index, coeff, diag, unknown, x, out):
-    """out = A x; returns x·out (one parallel pass)."""
-    n = x.shape[0]
-    dot = 0.0
-    for i in prange(n):
-        if not unknown[i]:
-            out[i] = 0.0
-            continue
-        s = diag[i] * x[i]
+def _compact(offset, index, coeff, diag, unknown):
+    """The system restricted to its unknowns as a CSR matrix of local indices.
+
+    Entries with a zero coefficient or a column that is not an unknown are dropped, so
+    the CG iterations touch only what the product needs. Returns (rows, ptr, col, val,
+    diag_local): rows (m,) global index of each local row.
+    """
+    n = unknown.shape[0]
+    local = np.full(n, -1, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        if unknown[i] and diag[i] > 0.0:
+            local[i] = m
+            m += 1
+    rows = np.empty(m, dtype=np.int64)
+    for i in range(n):
+        if local[i] >= 0:
+            rows[local[i]] = i
+    ptr = np.zeros(m + 1, dtype=np.int64)
+    for r in prange(m):
+        i = rows[r]
+        c = 0
         for a in range(offset[i], offset[i + 1]):
-            s -= coeff[a] * x[index[a]]
-        out[i] = s
-        dot += x[i] * s
+            if coeff[a] != 0.0 and local[index[a]] >= 0:
+                c += 1
+        ptr[r + 1] = c
+    for r in range(m):
+        ptr[r + 1] += ptr[r]
+    col = np.empty(ptr[m], dtype=np.int32)
+    val = np.empty(ptr[m], dtype=coeff.dtype)
+    dl = np.empty(m)
+    for r in prange(m):
+        i = rows[r]
+        w = ptr[r]
+        for a in range(offset[i], offset[i + 1]):
+            c = local[index[a]]
+            if coeff[a] != 0.0 and c >= 0:
+                col[w] = c
+                val[w] = coeff[a]
+                w += 1
+        dl[r] = diag[i]
+    return rows, ptr, col, val, dl
+
+
+@njit(parallel=True, cache=True)
+def _matvec(ptr, col, val, diag, x, out):
+    """out = A x on the compact system; returns x·out (one parallel pass)."""
+    m = x.shape[0]
+    dot = 0.0
+    for r in prange(m):
+        s = diag[r] * x[r]
+        for a in range(ptr[r], ptr[r + 1]):
+            s -= val[a] * x[col[a]]
+        out[r] = s
+        dot += x[r] * s
     return dot
 
 
@@ -140,49 +182,55 @@ def _update_direction(p, z, beta):
 
 @njit(cache=True)
 def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter):
-    """Jacobi-preconditioned CG on the matrix-free system; ``x`` is the warm start and result.
+    """Jacobi-preconditioned CG on the system of the unknowns; ``x`` is the warm start and
+    result (entries that are not unknowns are set to 0).
 
-    Stops when ‖r‖ ≤ tol ‖b‖. Three parallel passes per iteration (fused reductions).
+    The neighbour-list system is first compacted to its unknowns (_compact). Stops when
+    ‖r‖ ≤ tol ‖b‖. Three parallel passes per iteration (fused reductions).
     Returns (iterations, relative residual).
     """
-    n = b.shape[0]
-    inv = np.zeros(n)
+    rows, ptr, col, val, dl = _compact(offset, index, coeff, diag, unknown)
+    m = rows.shape[0]
+    xl = np.empty(m)
+    bl = np.empty(m)
+    inv = np.empty(m)
     bb = 0.0
-    for i in range(n):
-        if unknown[i] and diag[i] > 0.0:
-            inv[i] = 1.0 / diag[i]
-            bb += b[i] * b[i]
-        else:
-            x[i] = 0.0
+    for r in range(m):
+        i = rows[r]
+        xl[r] = x[i]
+        bl[r] = b[i]
+        inv[r] = 1.0 / dl[r]
+        bb += bl[r] * bl[r]
+    x[:] = 0.0
     if bb == 0.0:
-        for i in range(n):
-            x[i] = 0.0
         return 0, 0.0
     bnorm = np.sqrt(bb)
-    r = np.empty(n)
-    q = np.empty(n)
-    z = np.empty(n)
-    _matvec(offset, index, coeff, diag, unknown, x, q)
+    res = np.empty(m)
+    q = np.empty(m)
+    z = np.empty(m)
+    _matvec(ptr, col, val, dl, xl, q)
     rr = 0.0
     rz = 0.0
-    for i in range(n):
-        r[i] = b[i] - q[i] if unknown[i] else 0.0
-        z[i] = r[i] * inv[i]
-        rr += r[i] * r[i]
-        rz += r[i] * z[i]
+    for r in range(m):
+        res[r] = bl[r] - q[r]
+        z[r] = res[r] * inv[r]
+        rr += res[r] * res[r]
+        rz += res[r] * z[r]
     p = z.copy()
     rel = np.sqrt(rr) / bnorm
     it = 0
     while rel > tol and it < max_iter:
-        pq = _matvec(offset, index, coeff, diag, unknown, p, q)
+        pq = _matvec(ptr, col, val, dl, p, q)
         alpha = rz / pq
-        rr, rz_new = _step_residual(x, r, p, q, inv, z, alpha)
+        rr, rz_new = _step_residual(xl, res, p, q, inv, z, alpha)
         it += 1
         rel = np.sqrt(rr) / bnorm
         if rel <= tol:
             break
         _update_direction(p, z, rz_new / rz)
         rz = rz_new
+    for r in range(m):
+        x[rows[r]] = xl[r]
     return it, rel
 
 
