@@ -27,7 +27,12 @@ from nadare.operators.mps import (
     viscous_acceleration,
     wall_distance,
 )
-from nadare.operators.neighbors import NeighborList, build_neighbor_list, locality_order
+from nadare.operators.neighbors import (
+    NeighborList,
+    build_neighbor_list,
+    locality_order,
+    sub_list,
+)
 from nadare.operators.pressure import (
     PoissonSystem,
     assemble_poisson,
@@ -113,6 +118,9 @@ class SemiImplicitStep:
         self.box_lo = np.zeros(dim) if settings.box_lo is None else np.asarray(settings.box_lo)
         self.steps_done = 0
         self.neighbors: NeighborList | None = None
+        #: the pairs within re_density + skin: what the short-radius operators read
+        self.near_radius = reference.re_density + settings.neighbor_skin
+        self.near: NeighborList | None = None
         self.last_number_density: np.ndarray | None = None
         self.last_surface: np.ndarray | None = None
         self.max_viscosity = rheology.viscosity_at_rest()
@@ -147,9 +155,13 @@ class SemiImplicitStep:
                 locality_order(particles.position, self.radius, self.period, self.box_lo)
             )
         seed = (particles.kind == Kind.FLUID).astype(np.uint8)
+        # Inner wall layers (DUMMY) only complete the number density of the particles in
+        # front of them: nothing reads their own rows, so they get none.
+        allowed = (particles.kind != Kind.DUMMY).astype(np.uint8)
         self.neighbors = build_neighbor_list(
-            particles.position, self.radius, seed, self.period, self.box_lo
+            particles.position, self.radius, seed, self.period, self.box_lo, allowed
         )
+        self.near = sub_list(self.neighbors, particles.position, self.near_radius)
         return self.neighbors
 
     # -- the step ------------------------------------------------------------------------
@@ -160,8 +172,11 @@ class SemiImplicitStep:
         clock.lap("neighbors")
         is_fluid, in_pressure = self.masks(particles)
         u_star, r_star = self.predict(particles, nb, is_fluid, dt, info, clock)
-        info.collisions = self.collision.apply(r_star, u_star, nb, is_fluid, dt)
-        n_star, count = number_density(r_star, nb.offset, nb.index, nb.period, self.ref.re_density)
+        near = self.near
+        info.collisions = self.collision.apply(r_star, u_star, near, is_fluid, dt)
+        n_star, count = number_density(
+            r_star, near.offset, near.index, near.period, self.ref.re_density
+        )
         clock.lap("operators")
         system, surface, active = self.assemble(
             r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt
@@ -172,7 +187,7 @@ class SemiImplicitStep:
         self.correct(particles, r_star, u_star, nb, is_fluid, active, dt)
         clock.lap("operators")
         if self.erosion is not None:
-            info.eroded, info.deposited = self.erosion.apply(particles, nb)
+            info.eroded, info.deposited = self.erosion.apply(particles, near)
             clock.lap("erosion")
         info.iterations, info.residual, info.converged = (
             result.iterations,
@@ -191,12 +206,13 @@ class SemiImplicitStep:
         """Apparent kinematic viscosity per particle (m²/s) and the capped count."""
         gamma = None
         if self.rheology.needs_shear_rate:
+            near = self.near
             gamma = shear_rate(
                 particles.position,
                 particles.velocity,
-                nb.offset,
-                nb.index,
-                nb.period,
+                near.offset,
+                near.index,
+                near.period,
                 is_fluid,
                 self.ref.re_density,
                 self.ref.n0_density,
@@ -330,7 +346,13 @@ class SemiImplicitStep:
         compression = (n_star - ref.n0_density) / ref.n0_density
         if s.source_mode == "mixed":
             div = velocity_divergence(
-                r_star, u_star, nb.offset, nb.index, nb.period, ref.re_density, ref.n0_density
+                r_star,
+                u_star,
+                self.near.offset,
+                self.near.index,
+                self.near.period,
+                ref.re_density,
+                ref.n0_density,
             )
             laplacian_p = (s.density / dt) * div - s.source_relaxation * (
                 s.density / dt**2
@@ -359,12 +381,13 @@ class SemiImplicitStep:
     def correct(self, particles, r_star, u_star, nb, is_fluid, active, dt):
         """u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt(u − u*) (step 4); ``active`` as in the PPE."""
         grad = np.empty_like(r_star)
+        near = self.near
         pressure_gradient(
             r_star,
             particles.pressure,
-            nb.offset,
-            nb.index,
-            nb.period,
+            near.offset,
+            near.index,
+            near.period,
             is_fluid,
             active,
             self.ref.re_density,
