@@ -103,6 +103,9 @@ class TerrainWriter:
             CsvTable(results.file("structures.csv"), force_cols, append) if names else None
         )
 
+    #: every step it reads the particles, not the timeseries row (Simulation.row_wanted)
+    reads_row = False
+
     # -- per step ---------------------------------------------------------------------
     def write(self, sim, row) -> None:
         p = sim.particles
@@ -241,7 +244,7 @@ class TerrainWriter:
         st = sim.stepper
         fluid = (p.kind == Kind.FLUID).astype(np.uint8)
         keep = fluid.astype(bool)
-        nb = st.neighbors
+        nb = st.near
         if nb is not None and nb.offset.shape[0] == p.n + 1:
             count = fluid_neighbor_count(
                 p.position, nb.offset, nb.index, nb.period, fluid, st.ref.re_density

@@ -255,7 +255,7 @@ class Simulation:
             "kinetic_energy": diag.kinetic_energy(p, s.particle_mass),
             "front": diag.front_position(
                 p,
-                st.neighbors,
+                st.near,
                 s.flow_axis,
                 st.ref.re_density,
                 s.front_min_fluid_neighbors,
@@ -274,6 +274,22 @@ class Simulation:
             "surface": self.last_info.surface,
             "density_ratio": ratio,
         } | {k: v for extra in self.row_extras for k, v in extra(self).items()}
+
+    def brief_row(self) -> dict[str, float]:
+        """What the stop criterion needs, for steps on which no writer reads the row."""
+        p = self.particles
+        return {
+            "t": self.time,
+            "step": self.step,
+            "fluid": p.count(Kind.FLUID),
+            "kinetic_energy": diag.kinetic_energy(p, self.settings.particle_mass),
+        }
+
+    def row_wanted(self) -> bool:
+        """Whether a writer due now reads the row (the full row costs neighbour scans)."""
+        return any(
+            getattr(w, "reads_row", True) and w.schedule.due(self.time) for w in self.writers
+        )
 
     def stop_reason(self, row: dict[str, float]) -> str:
         """Why the run should end now (the scenario's stop criterion), or ''."""
@@ -333,7 +349,7 @@ class Simulation:
                     st.last_number_density, st.last_surface, self.particles.kind, st.ref.n0_density
                 )
                 self.totals.add(self.last_info, self.particles.n, ratio)
-                row = self.row()
+                row = self.row() if self.row_wanted() else self.brief_row()
                 count = self.snow_count(self.particles)
                 if count != self.fluid_count:
                     raise SimulationFailed(
