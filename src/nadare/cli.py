@@ -16,7 +16,7 @@ app = typer.Typer(
     help="nadare — dense flow snow avalanches with the MPS particle method.",
 )
 
-DEFAULT_SCENARIO = "dambreak-2d"
+DEFAULT_SCENARIO = "piles-42deg"
 
 
 def _fail(message: str) -> None:
@@ -47,7 +47,7 @@ def run(
         typer.Option(help="Dask scheduler address (tcp://host:8786) to run the variants on"),
     ] = None,
     workers: Annotated[
-        int | None, typer.Option(help="local worker processes for variants (default: cores)")
+        int | None, typer.Option(help="local worker processes for variants (default: cores + 1)")
     ] = None,
 ) -> None:
     """Run a scenario and write its results directory; a scenario with variants runs each
@@ -103,6 +103,61 @@ def validate(
     )
 
 
+class _VariantProgress:
+    """One line every ``every`` s with each running variant's simulated time, read from
+    its timeseries.csv (the variants run quietly in other processes), and one line as each
+    variant ends."""
+
+    def __init__(self, out: Path, names: list[str], end_time: float, every: float = 30.0):
+        import threading
+        import time
+
+        self.out, self.names, self.end_time = out, names, end_time
+        self.start = time.perf_counter()
+        self.ended: set[str] = set()
+        self._halt = threading.Event()
+        self._thread = threading.Thread(target=self._loop, args=(every,), daemon=True)
+        self._thread.start()
+
+    def _elapsed(self) -> str:
+        import time
+
+        m, sec = divmod(int(time.perf_counter() - self.start), 60)
+        return f"{m}m{sec:02d}s"
+
+    def _time_of(self, name: str) -> str:
+        path = self.out / name / "timeseries.csv"
+        try:
+            with open(path, "rb") as f:
+                f.seek(max(0, path.stat().st_size - 4096))
+                last = f.read().decode(errors="replace").strip().splitlines()[-1]
+            return f"{float(last.split(',')[0]):.1f}/{self.end_time:g} s"
+        except (OSError, IndexError, ValueError):
+            return "starting"
+
+    def _loop(self, every: float) -> None:
+        while not self._halt.wait(every):
+            running = [n for n in self.names if n not in self.ended]
+            if running:
+                states = ", ".join(f"{n} {self._time_of(n)}" for n in running)
+                typer.echo(f"  [{self._elapsed()}] {states}")
+
+    def done(self, directory: str) -> None:
+        import json
+
+        name = Path(directory).name
+        self.ended.add(name)
+        try:
+            info = json.loads((Path(directory) / "run.json").read_text())
+            what = f"{info['status']} at t = {info['time_s']:.2f} s"
+        except (OSError, ValueError, KeyError):
+            what = "ended"
+        typer.echo(f"  [{self._elapsed()}] {name}: {what}")
+
+    def stop(self) -> None:
+        self._halt.set()
+
+
 def _compare(s, out, threads, scheduler, workers) -> None:
     import json
 
@@ -114,9 +169,11 @@ def _compare(s, out, threads, scheduler, workers) -> None:
         f"{s.name}: {len(s.variants)} variants "
         f"({', '.join(v.name for v in s.variants)}) on {type(executor).__name__}"
     )
+    watch = _VariantProgress(out, [v.name for v in s.variants], s.numerics.end_time_s)
     try:
-        run_comparison(s, out, executor, threads=threads or 1)
+        run_comparison(s, out, executor, threads=threads or 1, on_done=watch.done)
     finally:
+        watch.stop()
         if scheduler:
             executor.close()
     failed = 0

@@ -17,7 +17,7 @@ import multiprocessing
 import os
 import tomllib
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Protocol
 
@@ -64,28 +64,45 @@ def run_variant(toml_text: str, out: str, threads: int | None) -> str:
 
 
 class Executor(Protocol):
-    def map(self, fn: Callable, *iterables: Iterable) -> list:
-        """fn applied to the items, results in order."""
+    def map(self, fn: Callable, *iterables: Iterable, on_done: Callable | None = None) -> list:
+        """fn applied to the items, results in order; ``on_done(result)`` as each ends."""
+
+
+def default_workers(jobs: int) -> int:
+    """Worker processes for ``jobs`` single-threaded variants: one per core, plus one.
+
+    The extra process shares the cores, so no core idles while the last variant runs
+    alone (three variants on two cores: 1.5 variant-times of wall clock instead of 2).
+    """
+    return max(1, min(jobs, (os.cpu_count() or 1) + 1))
 
 
 class LocalExecutor:
-    """Worker processes on this machine (``workers`` of them)."""
+    """Worker processes on this machine (``workers`` of them; default_workers)."""
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers
 
-    def map(self, fn: Callable, *iterables: Iterable) -> list:
+    def map(self, fn: Callable, *iterables: Iterable, on_done: Callable | None = None) -> list:
         items = list(zip(*iterables, strict=True))
         if not items:
             return []
-        workers = self.workers or min(len(items), os.cpu_count() or 1)
+        workers = self.workers or default_workers(len(items))
         if workers <= 1 or len(items) == 1:
-            return [fn(*args) for args in items]
+            results = []
+            for args in items:
+                results.append(fn(*args))
+                if on_done is not None:
+                    on_done(results[-1])
+            return results
         # spawn, not fork: forking a process whose numba thread pool is running crashes
         # the children (seen in the test suite as BrokenProcessPool)
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             futures = [pool.submit(fn, *args) for args in items]
+            if on_done is not None:
+                for f in as_completed(futures):
+                    on_done(f.result())
             return [f.result() for f in futures]
 
 
@@ -99,9 +116,14 @@ class DaskExecutor:
         self.client = address if isinstance(address, Client) else Client(address)
         self.own = not isinstance(address, Client)
 
-    def map(self, fn: Callable, *iterables: Iterable) -> list:
+    def map(self, fn: Callable, *iterables: Iterable, on_done: Callable | None = None) -> list:
+        from distributed import as_completed as dask_completed
+
         items = list(zip(*iterables, strict=True))
         futures = [self.client.submit(fn, *args, pure=False) for args in items]
+        if on_done is not None:
+            for f in dask_completed(futures):
+                on_done(f.result())
         return self.client.gather(futures)
 
     def close(self) -> None:
@@ -127,9 +149,11 @@ def run_comparison(
     out: Path,
     executor: Executor | None = None,
     threads: int | None = 1,
+    on_done: Callable[[str], None] | None = None,
 ) -> Path:
     """Run every variant of ``scenario`` into ``out/<variant>`` and write the comparison
-    report in ``out``; returns ``out``."""
+    report in ``out``; returns ``out``. ``on_done(results_dir)`` is called as each
+    variant ends (in the order they end)."""
     from nadare.scenario.build import resolve
 
     out = Path(out)
@@ -144,7 +168,7 @@ def run_comparison(
     executor = executor or LocalExecutor()
     texts = [resolved_toml(resolve(s)) for _, s in todo]
     dirs = [str(out / n) for n, _ in todo]
-    executor.map(run_variant, texts, dirs, [threads] * len(todo))
+    executor.map(run_variant, texts, dirs, [threads] * len(todo), on_done=on_done)
     from nadare.analysis.report import write_comparison
 
     write_comparison(out, {n: out / n for n, _ in variants}, title=scenario.name)
