@@ -17,6 +17,7 @@ def test_builtin_scenario_runs_two_steps(tmp_path, name):
     overrides = {
         "dambreak-3d": ["numerics.spacing_m=0.02"],
         "piles-42deg": ["output.timeseries_interval_s=0"],
+        "gully-terrain": ["output.timeseries_interval_s=0"],
     }.get(name, [])
     out = runner.run(name, tmp_path, overrides, max_steps=2, quiet=True, progress=False)
     info = run_json(out)
