@@ -13,6 +13,43 @@ import numpy as np  # noqa: E402
 from nadare.io.tables import read_table  # noqa: E402
 from nadare.state import Kind  # noqa: E402
 
+SHADES = {Kind.ERODIBLE: ("#9ecae1", "snow cover"), Kind.DEPOSITED: ("#e6550d", "deposit")}
+
+
+def _marker_size(ax_span: float, spacing: float) -> float:
+    """Scatter marker area (pt²) so that a particle covers about one spacing."""
+    return max(0.5, (spacing / max(ax_span, spacing) * 500) ** 2 * 0.6)
+
+
+def _draw_view(ax, position, kind, value, spacing, axes, background, vmin, vmax, legend=True):
+    """One projection of the particles on ``axes`` (indices of the plotted coordinates):
+    ``background`` kinds in grey, snow cover and deposit shaded, fluid coloured by value
+    (drawn last, the highest on top). Returns the fluid scatter (for the colour bar)."""
+    a, b = position[:, axes[0]], position[:, axes[1]]
+    size = _marker_size(max(np.ptp(a), np.ptp(b)), spacing)
+    plain = np.isin(kind, background)
+    ax.scatter(a[plain], b[plain], s=size, c="0.6", marker="s", linewidths=0)
+    for k, (colour, name) in SHADES.items():
+        m = kind == k
+        if m.any():
+            ax.scatter(a[m], b[m], s=size, c=colour, marker="s", linewidths=0, label=name)
+    if legend and np.isin(kind, list(SHADES)).any():
+        ax.legend(loc="upper right", fontsize=8)
+    fluid = np.flatnonzero(kind == Kind.FLUID)
+    fluid = fluid[np.argsort(position[fluid, -1])]
+    sc = ax.scatter(
+        a[fluid],
+        b[fluid],
+        s=size,
+        c=value[fluid],
+        cmap="viridis",
+        linewidths=0,
+        vmin=vmin,
+        vmax=vmax,
+    )
+    ax.set_aspect("equal")
+    return sc
+
 
 def plot_particles(
     path: Path,
@@ -23,34 +60,45 @@ def plot_particles(
     title: str,
     spacing: float,
 ) -> None:
-    """Side view (x–z) of the particles: fluid coloured by ``value``, walls grey, snow
-    cover blue, deposit orange.
+    """Side view (x–z) of the particles — fluid coloured by ``value``, walls grey, snow
+    cover blue, deposit orange — and in 3D a plan view (x–y) below it.
 
-    In 3D all particles are projected on the x–z plane (fluid drawn over walls).
+    The side view projects every particle on the x–z plane; the plan view shows the
+    fluid (the highest on top), the snow cover, deposits and structures (piles, dams,
+    guide walls), not the terrain's wall layers, which would hide everything.
     """
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
-    wall = kind != Kind.FLUID
-    x, z = position[:, 0], position[:, -1]
-    span = max(np.ptp(x), np.ptp(z), spacing)
-    size = max(0.5, (spacing / span * 500) ** 2 * 0.6)
-    shades = {Kind.ERODIBLE: ("#9ecae1", "snow cover"), Kind.DEPOSITED: ("#e6550d", "deposit")}
-    plain = wall & ~np.isin(kind, list(shades))
-    ax.scatter(x[plain], z[plain], s=size, c="0.6", marker="s", linewidths=0)
-    for k, (colour, name) in shades.items():
-        m = kind == k
-        if m.any():
-            ax.scatter(x[m], z[m], s=size, c=colour, marker="s", linewidths=0, label=name)
-    if np.isin(kind, list(shades)).any():
-        ax.legend(loc="upper right", fontsize=8)
-    fluid = ~wall
-    sc = ax.scatter(x[fluid], z[fluid], s=size, c=value[fluid], cmap="viridis", linewidths=0)
-    fig.colorbar(sc, ax=ax, label=label)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path)
+    fluid = kind == Kind.FLUID
+    vmin = float(value[fluid].min()) if fluid.any() else 0.0
+    vmax = float(value[fluid].max()) if fluid.any() else 1.0
+    walls = [Kind.WALL, Kind.DUMMY, Kind.STRUCTURE]
+    if position.shape[1] == 3:
+        spans = np.ptp(position, axis=0)
+        ratios = [max(spans[2], 0.1 * spans[0]), max(spans[1], 0.1 * spans[0])]
+        fig, (side, plan) = plt.subplots(
+            2,
+            1,
+            figsize=(8, 2.0 + 6.0 * sum(ratios) / max(spans[0], 1e-9)),
+            dpi=110,
+            sharex=True,
+            gridspec_kw={"height_ratios": ratios},
+        )
+    else:
+        fig, side = plt.subplots(figsize=(8, 4.5), dpi=110)
+        plan = None
+    sc = _draw_view(side, position, kind, value, spacing, (0, -1), walls, vmin, vmax)
+    side.set_ylabel("z (m)")
+    side.set_title(title)
+    if plan is not None:
+        _draw_view(
+            plan, position, kind, value, spacing, (0, 1), [Kind.STRUCTURE], vmin, vmax, False
+        )
+        plan.set_ylabel("y (m)")
+        plan.set_title("plan view", fontsize=9)
+        plan.set_xlabel("x (m)")
+    else:
+        side.set_xlabel("x (m)")
+    fig.colorbar(sc, ax=[side] if plan is None else [side, plan], label=label)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
 
 
