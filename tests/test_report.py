@@ -157,8 +157,13 @@ def fake_run(
     figures.mkdir()
     for name in ("map_pft.png", "map_ppr.png", "timeseries.png"):
         _png(figures / name)
+    entries = []
     for i in range(10):
         _png(figures / f"snapshot_{i:05d}.png")
+        entries.append(f'<DataSet timestep="{0.15 * i:.6g}" file="snapshots/p_{i:05d}.vtu"/>')
+    (path / "particles.pvd").write_text(
+        "<VTKFile><Collection>" + "".join(entries) + "</Collection></VTKFile>"
+    )
     if deposited_x is not None:
         pos = [[x, 1.0, 0.0] for x in deposited_x] + [[2.0, 1.0, 0.0], [3.0, 1.0, 0.0]]
         kind = [Kind.DEPOSITED] * len(deposited_x) + [Kind.FLUID, Kind.WALL]
@@ -309,6 +314,11 @@ def test_comparison_of_two_variants(tmp_path):
     ]
     assert cells(rows["dense"])[5:] == ["9", "20", "3", "0.375"]
     assert "](figures/gate_pile-line.png)" in text
+    # flow pictures: both variants at three common snapshot times after t = 0
+    pictures = text[text.index("## Flow pictures") :]
+    for name in ("porous", "dense"):
+        for t, i in (("0.15", 1), ("0.75", 5), ("1.35", 9)):
+            assert f"![{name} at t = {t} s](../{name}/figures/snapshot_{i:05d}.png)" in pictures
     _self_contained(page.read_text())
     assert deposit_upstream(b) == (3, 0.375)
 

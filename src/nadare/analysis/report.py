@@ -754,6 +754,33 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "unnamed"
 
 
+#: Times shown side by side in a comparison's flow pictures.
+COMPARISON_PICTURE_TIMES = 3
+
+
+def flow_pictures(data: dict[str, RunData]) -> list[tuple[Path, str]]:
+    """(snapshot figure, caption) for each variant at up to COMPARISON_PICTURE_TIMES
+    snapshot times they all have (spread over the shortest run), time-major."""
+    snaps: dict[str, dict[float, Path]] = {}
+    for name, d in data.items():
+        times = _snapshot_times(d.path)
+        found = {}
+        for f in sorted((d.path / "figures").glob("snapshot_*.png")):
+            m = re.search(r"(\d+)$", f.stem)
+            if m and int(m.group(1)) in times:
+                found[round(times[int(m.group(1))], 6)] = f
+        snaps[name] = found
+    if not snaps or not all(snaps.values()):
+        return []
+    common = sorted(set.intersection(*(set(v) for v in snaps.values())))
+    common = [t for t in common if t > 0.0] or common
+    if not common:
+        return []
+    pick = np.linspace(0, len(common) - 1, min(COMPARISON_PICTURE_TIMES, len(common)))
+    chosen = [common[i] for i in dict.fromkeys(pick.round().astype(int).tolist())]
+    return [(snaps[name][t], f"{name} at t = {_fmt(t, 4)} s") for t in chosen for name in snaps]
+
+
 def write_comparison(directory: Path, runs: dict[str, Path], title: str = "") -> tuple[Path, Path]:
     """For several runs of variants of one scenario (name -> results dir): figures in
     directory/figures/ — cumulative particles passing each gate vs time, all variants on one
@@ -854,6 +881,13 @@ def write_comparison(directory: Path, runs: dict[str, Path], title: str = "") ->
     if made:
         doc.h("Figures")
         for path, caption in made:
+            doc.img(path, caption, directory)
+
+    pictures = flow_pictures(data)
+    if pictures:
+        doc.h("Flow pictures")
+        doc.p("Side and plan views of every variant at the same times, coloured by speed.")
+        for path, caption in pictures:
             doc.img(path, caption, directory)
 
     doc.h("Runs")
