@@ -45,7 +45,7 @@ D0, W = 6.0, 15.0  # m: gully depth and half-width (side walls 39° at |η| = 1)
 X1, X2 = 150.0, 200.0  # m: the gully tapers out between these
 Y_AXIS = 40.0  # m: the thalweg's distance from the south edge
 RELEASE = (15.0, 35.0, 6.0, 1.5)  # x from, x to, half-width across, thickness (m)
-COVER = (40.0, 160.0, 10.0, 0.5)  # x from, x to, half-width across, thickness (m)
+COVER = (40.0, 160.0, 10.0, 0.75)  # x from, x to, half-width across, thickness (m)
 OUT = Path(__file__).resolve().parents[1] / "src/nadare/scenario/builtin/gully-terrain"
 
 

@@ -62,6 +62,6 @@ def test_gully_scenario_particles():
     s = load_scenario("gully-terrain")
     assert [v.name for v in s.variants] == ["full", "bingham"]
     p = estimate(resolve(s))
-    # 20 m × 12 m in plan, 1.5 m thick at l0 = 0.5 m: 3 layers on ~27 m of 42° slope
-    assert 3500 < p["fluid"] < 5000
-    assert p["erodible"] > 10_000  # the cover over 120 m × 20 m, 0.5 m thick
+    # 20 m × 12 m in plan, 1.5 m thick at l0 = 0.75 m: 2 layers on ~27 m of 42° slope
+    assert 1000 < p["fluid"] < 1500
+    assert p["erodible"] > 4000  # the cover over 120 m × 20 m (and up the side walls)
