@@ -4,13 +4,14 @@ LocalCluster give the same results; finished variants are skipped on a rerun."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from helpers import run_json, table
 from nadare.scenario.load import builtin_text, load_scenario
-from nadare.variants import LocalExecutor, expand, run_comparison
+from nadare.variants import LocalExecutor, default_workers, expand, run_comparison
 
 VARIANTS = """
 [[variants]]
@@ -45,14 +46,26 @@ def test_dask_cluster_gives_the_local_results(tmp_path):
     from nadare.variants import DaskExecutor
 
     s = tiny(tmp_path)
-    local = run_comparison(s, tmp_path / "local", LocalExecutor(workers=2), threads=1)
+    ended: list[str] = []
+    local = run_comparison(
+        s, tmp_path / "local", LocalExecutor(workers=2), threads=1, on_done=ended.append
+    )
     with (
         distributed.LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
-        remote = run_comparison(s, tmp_path / "dask", DaskExecutor(client), threads=1)
+        remote = run_comparison(
+            s, tmp_path / "dask", DaskExecutor(client), threads=1, on_done=ended.append
+        )
+    # each executor reports every variant once as it ends
+    assert sorted(Path(d).relative_to(tmp_path).as_posix() for d in ended) == [
+        "dask/coarse",
+        "dask/viscous",
+        "local/coarse",
+        "local/viscous",
+    ]
     for name in ("coarse", "viscous"):
         a, b = run_json(local / name), run_json(remote / name)
         assert a["status"] == b["status"] == "completed"
@@ -69,3 +82,12 @@ def test_dask_cluster_gives_the_local_results(tmp_path):
     # rerun: both variants are found finished and skipped
     again = run_comparison(s, tmp_path / "local", LocalExecutor(workers=2), threads=1)
     assert json.loads((again / "variants.json").read_text())["ran"] == []
+
+
+def test_default_workers_keep_every_core_busy(monkeypatch):
+    """cores + 1 processes, never more than the variants: with 3 variants on 2 cores no
+    core idles while the last one runs alone."""
+    monkeypatch.setattr("nadare.variants.os.cpu_count", lambda: 2)
+    assert [default_workers(k) for k in (1, 2, 3, 5, 12)] == [1, 2, 3, 3, 3]
+    monkeypatch.setattr("nadare.variants.os.cpu_count", lambda: None)
+    assert default_workers(4) == 2
