@@ -41,6 +41,16 @@ def test_variants_expand_with_their_overrides(tmp_path):
     ]
 
 
+def test_gully_bingham_variant_unsets_the_stop_criterion():
+    """--set key=none removes the key: the Bingham-only gully runs to end_time_s (the
+    paper's "never stops" needs the run to go on), the full model keeps its stop."""
+    variants = dict(expand(load_scenario("gully-terrain")))
+    assert variants["full"].stop.kinetic_energy_fraction == 0.01
+    assert variants["bingham"].stop.kinetic_energy_fraction is None
+    assert variants["bingham"].stop.not_before_s == variants["full"].stop.not_before_s
+    assert variants["bingham"].material.rheology == "bingham"
+
+
 def test_dask_cluster_gives_the_local_results(tmp_path):
     distributed = pytest.importorskip("distributed")
     from nadare.variants import DaskExecutor

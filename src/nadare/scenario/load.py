@@ -36,8 +36,13 @@ def _parse_value(text: str) -> Any:
         return text
 
 
+#: ``--set key=none`` removes the key, so that its default applies (e.g. no stop criterion).
+UNSET = ("none", "null")
+
+
 def apply_overrides(data: dict, overrides: list[str], source: str) -> dict:
-    """Set dotted keys (``numerics.spacing_m=0.01``); list items as ``release.0.max_m``."""
+    """Set dotted keys (``numerics.spacing_m=0.01``); list items as ``release.0.max_m``;
+    ``key=none`` removes the key (its default applies)."""
     for item in overrides:
         if "=" not in item:
             raise ScenarioError(f"--set {item!r}: expected key=value")
@@ -52,6 +57,8 @@ def apply_overrides(data: dict, overrides: list[str], source: str) -> dict:
         last = parts[-1]
         if isinstance(node, list):
             node[int(last)] = _parse_value(value.strip())
+        elif value.strip().lower() in UNSET:
+            node.pop(last, None)
         else:
             node[last] = _parse_value(value.strip())
     return data
