@@ -56,7 +56,11 @@ def fronts(run: Path, every: float = 5.0) -> list[dict]:
 
 
 def erosion_bands(run: Path) -> list[tuple[str, float, int]]:
-    """(band, eroded volume m³, cells) of the erosion raster by distance from the thalweg."""
+    """(band, eroded volume m³, cells) of the erosion raster by distance from the thalweg.
+
+    The raster holds depths normal to the slope (docs/terrain.md), so a cell's volume is
+    its depth times its surface area dx·dy·√(1 + |∇z|²) (∇z from the shipped DEM).
+    """
     m = _terrain()
     path = run / "rasters" / "erosion.tif"
     if not path.exists():
@@ -65,12 +69,16 @@ def erosion_bands(run: Path) -> list[tuple[str, float, int]]:
     depth = np.nan_to_num(r.data, nan=0.0)
     y = r.y_centers - m.ORIGIN[1] - m.Y_AXIS
     dist = np.abs(y)[:, None] * np.ones((1, depth.shape[1]))
-    cell = r.cell_size[0] * r.cell_size[1]
+    dem = read_dem(ROOT / "src/nadare/scenario/builtin/gully-terrain/dem.tif")
+    dx, dy = dem.cell_size
+    zy, zx = np.gradient(dem.data, dy, dx)
+    cell = dx * dy * np.sqrt(1.0 + zx**2 + zy**2)
     bands = [("floor, |y| < 3 m", 0.0, 3.0), ("side walls, 3–10 m", 3.0, 10.0)]
     out = []
     for name, lo, hi in bands:
         sel = (dist >= lo) & (dist < hi)
-        out.append((name, float(depth[sel].sum() * cell), int(np.count_nonzero(depth[sel] > 0))))
+        volume = float((depth * cell)[sel].sum())
+        out.append((name, volume, int(np.count_nonzero(depth[sel] > 0))))
     return out
 
 
