@@ -3,6 +3,8 @@ flow, and output rasters on the DEM's grid. Inputs are written by the tests them
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import rasterio
@@ -11,7 +13,7 @@ from terrain_inputs import plane_dem, polygon_shapefile, write_scenario
 
 from helpers import run_json
 from nadare.geometry.terrain import InclinedPlane, PlaneToRunout
-from nadare.geometry.terrain_walls import TERRAIN_ID_FLAG, SurfaceLattice
+from nadare.geometry.terrain_walls import TERRAIN_ID_FLAG, SurfaceLattice, TerrainBoundary
 from nadare.io.checkpoint import read_checkpoint
 from nadare.io.gis import same_crs
 from nadare.io.tables import read_table
@@ -21,7 +23,7 @@ from nadare.operators.neighbors import build_neighbor_list
 from nadare.runner import run
 from nadare.scenario.build import build_geometry, build_particles, resolve
 from nadare.scenario.load import load_scenario
-from nadare.state import Kind
+from nadare.state import Kind, Particles
 
 G = 9.81
 
@@ -129,12 +131,45 @@ def test_sixty_degree_slope_never_below_the_terrain(tmp_path):
     )
     summary = run_json(out)
     assert summary["status"] == "completed", summary["reason"]
+    # the bed's own pressure and collisions held the flow: the safeguard never acted
+    assert summary["particles"]["bed_corrections"] == 0
     p, _ = read_checkpoint(out / "checkpoint.h5")
     fluid = p.kind == Kind.FLUID
     surface = PlaneToRunout(60.0, 2.0, 4.0, 0.5)
     x = p.position[fluid]
     assert x[:, 0].max() > 2.0  # it did slide down onto the runout
     assert np.all(x[:, 1] > surface.height(x[:, 0]))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_particles_inside_the_bed_are_put_back_on_it(dim):
+    """restore_bed: a fluid particle deeper than l0/2 below a 30° bed goes back onto the
+    surface without its velocity into the bed (the tangential part kept); one only
+    l0/4 below, a wall particle and one above the bed are left alone."""
+    l0 = 0.1
+    plane = InclinedPlane(30.0, 10.0, 4.0)
+    boundary = TerrainBoundary(SimpleNamespace(surface=plane), leak_depth=l0)
+    x = np.array([2.0, 3.0, 4.0, 5.0])
+    h = plane.height(x)
+    z = h + np.array([-0.7 * l0, -0.25 * l0, -0.7 * l0, 0.5 * l0])
+    pos = np.stack([x, np.full(4, 1.0), z], axis=1) if dim == 3 else np.stack([x, z], axis=1)
+    p = Particles.from_arrays(pos, np.array([Kind.FLUID, Kind.FLUID, Kind.WALL, Kind.FLUID]))
+    t = np.array([np.cos(np.radians(30.0)), -np.sin(np.radians(30.0))])  # down the slope
+    n = np.array([np.sin(np.radians(30.0)), np.cos(np.radians(30.0))])  # out of the bed
+    v2 = 3.0 * t - 2.0 * n  # sliding down and into the bed
+    p.velocity[:] = np.insert(v2, 1, 0.5) if dim == 3 else v2
+    before = p.position.copy(), p.velocity.copy()
+    assert boundary.restore_bed(p) == 1 and boundary.corrected == 1
+    assert p.position[0, -1] == pytest.approx(h[0])
+    np.testing.assert_allclose(p.position[0, :-1], before[0][0, :-1])
+    v = p.velocity[0]
+    vx, vz = v[0], v[-1]
+    assert vx * n[0] + vz * n[1] == pytest.approx(0.0, abs=1e-12)  # nothing into the bed
+    assert vx * t[0] + vz * t[1] == pytest.approx(3.0)  # the sliding kept
+    if dim == 3:
+        assert v[1] == pytest.approx(0.5)
+    np.testing.assert_array_equal(p.position[1:], before[0][1:])
+    np.testing.assert_array_equal(p.velocity[1:], before[1][1:])
 
 
 def test_terrain_walls_follow_the_flow_not_the_dem(tmp_path):

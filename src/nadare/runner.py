@@ -257,6 +257,7 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
             sim.totals = Totals.from_dict(meta["totals"])
             for b in boundaries:
                 b.lost = sim.totals.lost
+                b.corrected = sim.totals.bed_corrections
             if terrain is not None:
                 terrain.restore(read_state(results.file("checkpoint.h5")))
             sim.wall_time = float(meta["wall_time"])
@@ -340,6 +341,7 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
             "wall": p.count(Kind.WALL),
             "dummy": p.count(Kind.DUMMY),
             "lost": tot.lost,
+            "bed_corrections": tot.bed_corrections,
             "deposited": p.count(Kind.DEPOSITED),
             "erodible": p.count(Kind.ERODIBLE),
         },

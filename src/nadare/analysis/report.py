@@ -299,6 +299,12 @@ def report_warnings(run_json: dict, timeseries: dict) -> list[str]:
         lost = _max(timeseries.get("lost"))
     if lost and lost > 0:
         out.append(f"{int(lost)} particles lost (left the domain or removed)")
+    fixed = _get(run_json, "particles", "bed_corrections")
+    if fixed:
+        out.append(
+            f"{int(fixed)} times a fluid particle was found inside the bed and put back on it "
+            "(docs/terrain.md: restore_bed)"
+        )
     unconverged = _get(run_json, "pressure_solver", "unconverged_steps")
     if unconverged and unconverged > 0:
         out.append(f"pressure solver did not converge in {int(unconverged)} steps")

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
-from nadare.geometry.terrain import Surface
+from nadare.geometry.terrain import Surface, gradient
 from nadare.state import Kind, Particles
 
 log = logging.getLogger("nadare")
@@ -466,14 +466,52 @@ class TerrainBoundary:
 
     ``update`` (before a step): fluid particles that have left the terrain — outside its
     plan extent or over no-data — are removed and counted in ``lost`` (AvaFrame, too,
-    drops particles that leave the DEM and reports the mass lost); then the walls are
-    brought to the tiles the flow needs. ``check`` (after a step): a fluid particle more
-    than ``leak_depth`` (m) below the bed is a failure (the wall leaked).
+    drops particles that leave the DEM and reports the mass lost); fluid particles more
+    than ``leak_depth``/2 below the bed (inside the first wall layer) are put back on the
+    bed surface with their velocity into the bed removed, and counted in ``corrected``;
+    then the walls are brought to the tiles the flow needs. ``check`` (after a step): a
+    fluid particle more than ``leak_depth`` (m) below the bed is a failure (the wall
+    leaked).
+
+    Why the correction: a lone spray particle on the free surface has p = 0 and meets
+    the bed only through the collision model; on a thin sheet spreading over a fan one
+    went through the bed (docs/gully.md). An impermeable bed is a boundary condition, so
+    restoring it is not a change of the physics; the count says how often it acted.
     """
 
     walls: TerrainWalls
     leak_depth: float
     lost: int = 0
+    corrected: int = 0
+
+    def restore_bed(self, particles: Particles) -> int:
+        """Put fluid particles deeper than leak_depth/2 below the bed back on it (z = h),
+        without their velocity component into the bed; returns how many."""
+        fluid = np.flatnonzero(particles.kind == Kind.FLUID)
+        if fluid.size == 0:
+            return 0
+        pos = particles.position[fluid]
+        dim = pos.shape[1]
+        y = pos[:, 1] if dim == 3 else None
+        h = self.walls.surface.height(pos[:, 0], y)
+        deep = np.isfinite(h) & (pos[:, -1] < h - 0.5 * self.leak_depth)
+        if not deep.any():
+            return 0
+        idx = fluid[deep]
+        x = pos[deep, 0]
+        hx, hy = gradient(
+            self.walls.surface, x, None if y is None else y[deep], 0.25 * self.leak_depth
+        )
+        normal = np.stack(
+            [-hx, -hy, np.ones_like(hx)] if dim == 3 else [-hx, np.ones_like(hx)], axis=1
+        )
+        normal /= np.linalg.norm(normal, axis=1)[:, None]
+        particles.position[idx, -1] = h[deep]
+        v = particles.velocity[idx]
+        into = np.minimum((v * normal).sum(axis=1), 0.0)
+        particles.velocity[idx] = v - into[:, None] * normal
+        self.corrected += int(idx.size)
+        return int(idx.size)
 
     def outside(self, particles: Particles) -> np.ndarray:
         """Mask of fluid particles off the terrain (plan extent, no-data)."""
@@ -502,6 +540,7 @@ class TerrainBoundary:
                 removed,
                 self.lost,
             )
+        self.restore_bed(particles)
         changed = self.walls.update(particles)
         return changed or removed > 0
 

@@ -88,6 +88,8 @@ class Totals:
     viscous_iterations: int = 0
     viscosity_capped: int = 0
     lost: int = 0
+    #: fluid particles put back on the terrain's bed (TerrainBoundary.restore_bed)
+    bed_corrections: int = 0
     eroded: int = 0
     deposited: int = 0
     peak_kinetic_energy: float = 0.0
@@ -335,6 +337,9 @@ class Simulation:
                 for b in self.boundaries:
                     if b.update(self.particles):
                         self.stepper.request_reorder()
+                self.totals.bed_corrections = sum(
+                    getattr(b, "corrected", 0) for b in self.boundaries
+                )
                 lost = sum(getattr(b, "lost", 0) for b in self.boundaries)
                 if lost != self.totals.lost:
                     self.fluid_count -= lost - self.totals.lost
