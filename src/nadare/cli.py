@@ -140,7 +140,7 @@ class _VariantProgress:
             running = [n for n in self.names if n not in self.ended]
             if running:
                 states = ", ".join(f"{n} {self._time_of(n)}" for n in running)
-                typer.echo(f"  [{self._elapsed()}] {states}")
+                self._say(f"  [{self._elapsed()}] {states}")
 
     def done(self, directory: str) -> None:
         import json
@@ -152,7 +152,15 @@ class _VariantProgress:
             what = f"{info['status']} at t = {info['time_s']:.2f} s"
         except (OSError, ValueError, KeyError):
             what = "ended"
-        typer.echo(f"  [{self._elapsed()}] {name}: {what}")
+        self._say(f"  [{self._elapsed()}] {name}: {what}")
+
+    @staticmethod
+    def _say(line: str) -> None:
+        """One line, flushed: the progress must show up in a log file too."""
+        import sys
+
+        typer.echo(line)
+        sys.stdout.flush()
 
     def stop(self) -> None:
         self._halt.set()
