@@ -169,7 +169,7 @@ class _VariantProgress:
 def _compare(s, out, threads, scheduler, workers) -> None:
     import json
 
-    from nadare.variants import DaskExecutor, LocalExecutor, run_comparison
+    from nadare.variants import DaskExecutor, LocalExecutor, expand, finished, run_comparison
 
     out = Path(out) if out else Path("results") / s.name
     executor = DaskExecutor(scheduler) if scheduler else LocalExecutor(workers)
@@ -177,7 +177,11 @@ def _compare(s, out, threads, scheduler, workers) -> None:
         f"{s.name}: {len(s.variants)} variants "
         f"({', '.join(v.name for v in s.variants)}) on {type(executor).__name__}"
     )
-    watch = _VariantProgress(out, [v.name for v in s.variants], s.numerics.end_time_s)
+    skipped = [n for n, v in expand(s) if finished(out / n, v)]
+    for n in skipped:
+        typer.echo(f"  {n}: finished run found in {out / n}, skipped")
+    running = [v.name for v in s.variants if v.name not in skipped]
+    watch = _VariantProgress(out, running, s.numerics.end_time_s)
     try:
         run_comparison(s, out, executor, threads=threads or 1, on_done=watch.done)
     finally:
