@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from nadare.operators.mps import _delta
+from nadare.operators.mps import _distance
 
 #: Cells per search radius along each axis: cells of edge radius / SPLIT, reach SPLIT.
 SPLIT = 2
@@ -124,22 +124,46 @@ def _span(c, nc, periodic, reach):
     return lo, min(c + reach, nc - 1) - lo + 1
 
 
+@njit(cache=True, inline="always")
+def _periodic_axes(period):
+    """Whether each of the (up to) three axes is periodic."""
+    return (
+        period[0] > 0,
+        period.shape[0] > 1 and period[1] > 0,
+        period.shape[0] == 3 and period[2] > 0,
+    )
+
+
+@njit(cache=True, inline="always")
+def _cell_block(cell, i, dims, px, py, pz, reach):
+    """(x0, nx, y0, ny, z0, nz): the cells within ``reach`` of particle i's cell."""
+    x0, nx = _span(cell[i, 0], dims[0], px, reach)
+    y0, ny = _span(cell[i, 1], dims[1], py, reach)
+    z0, nz = _span(cell[i, 2], dims[2], pz, reach)
+    return x0, nx, y0, ny, z0, nz
+
+
+@njit(cache=True, inline="always")
+def _wrap(d, length):
+    """Minimum image of a separation ``d`` along an axis of period ``length`` (0: none)."""
+    if length > 0.0:
+        if d > 0.5 * length:
+            d -= length
+        elif d < -0.5 * length:
+            d += length
+    return d
+
+
 @njit(cache=True)
 def _rows_near(cell, dims, period, seed, allowed, reach):
     """1 for allowed particles in a cell within ``reach`` cells of a seed particle."""
     n = cell.shape[0]
     marked = np.zeros(dims[0] * dims[1] * dims[2], dtype=np.uint8)
-    px, py, pz = (
-        period[0] > 0,
-        period.shape[0] > 1 and period[1] > 0,
-        period.shape[0] == 3 and period[2] > 0,
-    )
+    px, py, pz = _periodic_axes(period)
     for i in range(n):
         if not seed[i]:
             continue
-        z0, nz = _span(cell[i, 2], dims[2], pz, reach)
-        y0, ny = _span(cell[i, 1], dims[1], py, reach)
-        x0, nx = _span(cell[i, 0], dims[0], px, reach)
+        x0, nx, y0, ny, z0, nz = _cell_block(cell, i, dims, px, py, pz, reach)
         for z in range(z0, z0 + nz):
             for y in range(y0, y0 + ny):
                 for x in range(x0, x0 + nx):
@@ -156,16 +180,10 @@ def _upper_bounds(rows, cell, dims, start, period, reach):
     """Occupancy of the cells each row scans: an upper bound of its neighbour count."""
     m = rows.shape[0]
     bound = np.zeros(m, dtype=np.int64)
-    px, py, pz = (
-        period[0] > 0,
-        period.shape[0] > 1 and period[1] > 0,
-        period.shape[0] == 3 and period[2] > 0,
-    )
+    px, py, pz = _periodic_axes(period)
     for r in prange(m):
         i = rows[r]
-        z0, nz = _span(cell[i, 2], dims[2], pz, reach)
-        y0, ny = _span(cell[i, 1], dims[1], py, reach)
-        x0, nx = _span(cell[i, 0], dims[0], px, reach)
+        x0, nx, y0, ny, z0, nz = _cell_block(cell, i, dims, px, py, pz, reach)
         total = 0
         for z in range(z0, z0 + nz):
             for y in range(y0, y0 + ny):
@@ -200,16 +218,10 @@ def _scan_block(
     """
     m = rows.shape[0]
     dim = sorted_pos.shape[1]
-    px, py, pz = (
-        period[0] > 0,
-        period.shape[0] > 1 and period[1] > 0,
-        period.shape[0] == 3 and period[2] > 0,
-    )
+    px, py, pz = _periodic_axes(period)
     for r in prange(m):
         i = rows[r]
-        z0, nz = _span(cell[i, 2], dims[2], pz, reach)
-        y0, ny = _span(cell[i, 1], dims[1], py, reach)
-        x0, nx = _span(cell[i, 0], dims[0], px, reach)
+        x0, nx, y0, ny, z0, nz = _cell_block(cell, i, dims, px, py, pz, reach)
         own = rank[i]
         xi0 = position[i, 0]
         xi1 = position[i, 1]
@@ -224,27 +236,12 @@ def _scan_block(
                     for s in range(start[c], start[c + 1]):
                         if s == own:
                             continue
-                        d = sorted_pos[s, 0] - xi0
-                        if period[0] > 0.0:
-                            if d > 0.5 * period[0]:
-                                d -= period[0]
-                            elif d < -0.5 * period[0]:
-                                d += period[0]
+                        d = _wrap(sorted_pos[s, 0] - xi0, period[0])
                         r2 = d * d
-                        d = sorted_pos[s, 1] - xi1
-                        if period[1] > 0.0:
-                            if d > 0.5 * period[1]:
-                                d -= period[1]
-                            elif d < -0.5 * period[1]:
-                                d += period[1]
+                        d = _wrap(sorted_pos[s, 1] - xi1, period[1])
                         r2 += d * d
                         if dim == 3:
-                            d = sorted_pos[s, 2] - xi2
-                            if period[2] > 0.0:
-                                if d > 0.5 * period[2]:
-                                    d -= period[2]
-                                elif d < -0.5 * period[2]:
-                                    d += period[2]
+                            d = _wrap(sorted_pos[s, 2] - xi2, period[2])
                             r2 += d * d
                         if np.sqrt(r2) < radius:
                             buf[write + count] = order[s]
@@ -347,32 +344,21 @@ def locality_order(
 
 @njit(parallel=True, cache=True)
 def _sub_counts(position, offset, index, period, radius, counts):
-    n, dim = position.shape
-    for i in prange(n):
+    for i in prange(position.shape[0]):
         c = 0
         for a in range(offset[i], offset[i + 1]):
-            j = index[a]
-            r2 = 0.0
-            for k in range(dim):
-                d = _delta(position, i, j, k, period)
-                r2 += d * d
-            if np.sqrt(r2) < radius:
+            if _distance(position, i, index[a], period) < radius:
                 c += 1
         counts[i] = c
 
 
 @njit(parallel=True, cache=True)
 def _sub_fill(position, offset, index, period, radius, sub_offset, sub_index):
-    n, dim = position.shape
-    for i in prange(n):
+    for i in prange(position.shape[0]):
         w = sub_offset[i]
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
-            r2 = 0.0
-            for k in range(dim):
-                d = _delta(position, i, j, k, period)
-                r2 += d * d
-            if np.sqrt(r2) < radius:
+            if _distance(position, i, j, period) < radius:
                 sub_index[w] = j
                 w += 1
 
