@@ -184,7 +184,7 @@ class SemiImplicitStep:
         clock.lap("ppe_assembly")
         result = self.solve_pressure(particles, system)
         clock.lap("ppe_solve")
-        self.correct(particles, r_star, u_star, nb, is_fluid, active, dt)
+        self.correct(particles, r_star, u_star, near, is_fluid, active, dt)
         clock.lap("operators")
         if self.erosion is not None:
             info.eroded, info.deposited = self.erosion.apply(particles, near)
@@ -202,11 +202,11 @@ class SemiImplicitStep:
         self.steps_done += 1
         return info
 
-    def viscosity(self, particles: Particles, nb: NeighborList, is_fluid) -> tuple:
-        """Apparent kinematic viscosity per particle (m²/s) and the capped count."""
+    def viscosity(self, particles: Particles, near: NeighborList, is_fluid) -> tuple:
+        """Apparent kinematic viscosity per particle (m²/s) and the capped count;
+        ``near``: the short-radius list (re_density)."""
         gamma = None
         if self.rheology.needs_shear_rate:
-            near = self.near
             gamma = shear_rate(
                 particles.position,
                 particles.velocity,
@@ -229,7 +229,7 @@ class SemiImplicitStep:
         self, particles: Particles, nb: NeighborList, is_fluid, dt: float, info: StepInfo, clock
     ):
         """u* = u + Δt(⟨ν∇²u⟩ + g), r* = r + Δt u* for fluid particles (step 1)."""
-        nu, info.viscosity_capped = self.viscosity(particles, nb, is_fluid)
+        nu, info.viscosity_capped = self.viscosity(particles, self.near, is_fluid)
         fluid = is_fluid.astype(bool)
         g = self.settings.gravity
         depth = particles.extra.get("wall_depth")
@@ -378,10 +378,10 @@ class SemiImplicitStep:
             np.maximum(particles.pressure, 0.0, out=particles.pressure)
         return result
 
-    def correct(self, particles, r_star, u_star, nb, is_fluid, active, dt):
-        """u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt(u − u*) (step 4); ``active`` as in the PPE."""
+    def correct(self, particles, r_star, u_star, near, is_fluid, active, dt):
+        """u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt(u − u*) (step 4); ``active`` as in the PPE,
+        ``near`` the short-radius list."""
         grad = np.empty_like(r_star)
-        near = self.near
         pressure_gradient(
             r_star,
             particles.pressure,
