@@ -148,7 +148,7 @@ def test_particles_inside_the_bed_are_put_back_on_it(dim):
     l0/4 below, a wall particle and one above the bed are left alone."""
     l0 = 0.1
     plane = InclinedPlane(30.0, 10.0, 4.0)
-    boundary = TerrainBoundary(SimpleNamespace(surface=plane), leak_depth=l0)
+    boundary = TerrainBoundary(SimpleNamespace(surface=plane, periodic_width=0.0), leak_depth=l0)
     x = np.array([2.0, 3.0, 4.0, 5.0])
     h = plane.height(x)
     z = h + np.array([-0.7 * l0, -0.25 * l0, -0.7 * l0, 0.5 * l0])

@@ -484,24 +484,37 @@ class TerrainBoundary:
     lost: int = 0
     corrected: int = 0
 
-    def restore_bed(self, particles: Particles) -> int:
-        """Put fluid particles deeper than leak_depth/2 below the bed back on it (z = h),
-        without their velocity component into the bed; returns how many."""
+    def bed_under_fluid(self, particles: Particles) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the fluid particles and the bed height h (m) under each; NaN where
+        a particle is off the terrain (outside its plan extent or over no-data)."""
         fluid = np.flatnonzero(particles.kind == Kind.FLUID)
-        if fluid.size == 0:
-            return 0
         pos = particles.position[fluid]
         dim = pos.shape[1]
-        y = pos[:, 1] if dim == 3 else None
-        h = self.walls.surface.height(pos[:, 0], y)
+        xmin, xmax, ymin, ymax = self.walls.surface.extent()
+        off = (pos[:, 0] < xmin) | (pos[:, 0] > xmax)
+        if dim == 3 and self.walls.periodic_width <= 0:
+            off |= (pos[:, 1] < ymin) | (pos[:, 1] > ymax)
+        h = np.full(fluid.size, np.nan)
+        on = ~off
+        h[on] = self.walls.surface.height(pos[on, 0], pos[on, 1] if dim == 3 else None)
+        return fluid, h
+
+    def restore_bed(
+        self, particles: Particles, fluid: np.ndarray | None = None, h: np.ndarray | None = None
+    ) -> int:
+        """Put fluid particles deeper than leak_depth/2 below the bed back on it (z = h),
+        without their velocity component into the bed; returns how many. ``fluid`` and
+        ``h``: bed_under_fluid's result, if already at hand."""
+        if fluid is None:
+            fluid, h = self.bed_under_fluid(particles)
+        pos = particles.position[fluid]
         deep = np.isfinite(h) & (pos[:, -1] < h - 0.5 * self.leak_depth)
         if not deep.any():
             return 0
         idx = fluid[deep]
-        x = pos[deep, 0]
-        hx, hy = gradient(
-            self.walls.surface, x, None if y is None else y[deep], 0.25 * self.leak_depth
-        )
+        dim = pos.shape[1]
+        y = pos[deep, 1] if dim == 3 else None
+        hx, hy = gradient(self.walls.surface, pos[deep, 0], y, 0.25 * self.leak_depth)
         normal = np.stack(
             [-hx, -hy, np.ones_like(hx)] if dim == 3 else [-hx, np.ones_like(hx)], axis=1
         )
@@ -513,44 +526,28 @@ class TerrainBoundary:
         self.corrected += int(idx.size)
         return int(idx.size)
 
-    def outside(self, particles: Particles) -> np.ndarray:
-        """Mask of fluid particles off the terrain (plan extent, no-data)."""
-        fluid = particles.kind == Kind.FLUID
-        pos = particles.position
-        dim = pos.shape[1]
-        xmin, xmax, ymin, ymax = self.walls.surface.extent()
-        off = (pos[:, 0] < xmin) | (pos[:, 0] > xmax)
-        if dim == 3 and self.walls.periodic_width <= 0:
-            off |= (pos[:, 1] < ymin) | (pos[:, 1] > ymax)
-        idx = np.flatnonzero(fluid & ~off)
-        h = self.walls.surface.height(pos[idx, 0], pos[idx, 1] if dim == 3 else None)
-        off[idx[~np.isfinite(h)]] = True
-        return fluid & off
-
     def update(self, particles: Particles) -> bool:
-        gone = self.outside(particles)
-        removed = int(gone.sum())
-        if removed:
-            particles.reorder(~gone)
+        fluid, h = self.bed_under_fluid(particles)
+        self.restore_bed(particles, fluid, h)
+        gone = fluid[~np.isfinite(h)]
+        if gone.size:
+            keep = np.ones(particles.n, dtype=bool)
+            keep[gone] = False
+            particles.reorder(keep)
             first = self.lost == 0
-            self.lost += removed
+            self.lost += int(gone.size)
             (log.warning if first else log.debug)(
                 "%d fluid particles left the terrain (outside its extent or over no-data) "
                 "and were removed; %d lost so far",
-                removed,
+                gone.size,
                 self.lost,
             )
-        self.restore_bed(particles)
         changed = self.walls.update(particles)
-        return changed or removed > 0
+        return changed or gone.size > 0
 
     def check(self, particles: Particles) -> str | None:
-        fluid = np.flatnonzero(particles.kind == Kind.FLUID)
-        if fluid.size == 0:
-            return None
+        fluid, h = self.bed_under_fluid(particles)
         pos = particles.position[fluid]
-        dim = pos.shape[1]
-        h = self.walls.surface.height(pos[:, 0], pos[:, 1] if dim == 3 else None)
         below = np.isfinite(h) & (pos[:, -1] < h - self.leak_depth)
         if below.any():
             i = int(np.flatnonzero(below)[0])
