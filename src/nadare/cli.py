@@ -154,6 +154,10 @@ class _VariantProgress:
             what = "ended"
         self._say(f"  [{self._elapsed()}] {name}: {what}")
 
+    def skipped(self, directory: str) -> None:
+        self.ended.add(Path(directory).name)
+        self._say(f"  {Path(directory).name}: finished run found in {directory}, skipped")
+
     @staticmethod
     def _say(line: str) -> None:
         """One line, flushed: the progress must show up in a log file too."""
@@ -169,7 +173,7 @@ class _VariantProgress:
 def _compare(s, out, threads, scheduler, workers) -> None:
     import json
 
-    from nadare.variants import DaskExecutor, LocalExecutor, expand, finished, run_comparison
+    from nadare.variants import DaskExecutor, LocalExecutor, run_comparison
 
     out = Path(out) if out else Path("results") / s.name
     executor = DaskExecutor(scheduler) if scheduler else LocalExecutor(workers)
@@ -177,13 +181,11 @@ def _compare(s, out, threads, scheduler, workers) -> None:
         f"{s.name}: {len(s.variants)} variants "
         f"({', '.join(v.name for v in s.variants)}) on {type(executor).__name__}"
     )
-    skipped = [n for n, v in expand(s) if finished(out / n, v)]
-    for n in skipped:
-        typer.echo(f"  {n}: finished run found in {out / n}, skipped")
-    running = [v.name for v in s.variants if v.name not in skipped]
-    watch = _VariantProgress(out, running, s.numerics.end_time_s)
+    watch = _VariantProgress(out, [v.name for v in s.variants], s.numerics.end_time_s)
     try:
-        run_comparison(s, out, executor, threads=threads or 1, on_done=watch.done)
+        run_comparison(
+            s, out, executor, threads=threads or 1, on_done=watch.done, on_skip=watch.skipped
+        )
     finally:
         watch.stop()
         if scheduler:

@@ -150,10 +150,12 @@ def run_comparison(
     executor: Executor | None = None,
     threads: int | None = 1,
     on_done: Callable[[str], None] | None = None,
+    on_skip: Callable[[str], None] | None = None,
 ) -> Path:
     """Run every variant of ``scenario`` into ``out/<variant>`` and write the comparison
     report in ``out``; returns ``out``. ``on_done(results_dir)`` is called as each
-    variant ends (in the order they end)."""
+    variant ends (in the order they end), ``on_skip(results_dir)`` for each finished one
+    found and not run again."""
     from nadare.scenario.build import resolve
 
     out = Path(out)
@@ -165,6 +167,8 @@ def run_comparison(
     for n, _ in variants:
         if all(n != m for m, _ in todo):
             log.info("variant %s: finished run found in %s, skipped", n, out / n)
+            if on_skip is not None:
+                on_skip(str(out / n))
     executor = executor or LocalExecutor()
     texts = [resolved_toml(resolve(s)) for _, s in todo]
     dirs = [str(out / n) for n, _ in todo]
