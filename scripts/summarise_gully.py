@@ -13,25 +13,14 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
 import json
 import shutil
 from pathlib import Path
 
+import make_gully_terrain as m  # the sibling script: run this one as a script
 import numpy as np
 
 from nadare.io.gis import read_dem
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _terrain():
-    spec = importlib.util.spec_from_file_location(
-        "make_gully_terrain", ROOT / "scripts/make_gully_terrain.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def fronts(run: Path, every: float = 5.0) -> list[dict]:
@@ -61,7 +50,6 @@ def erosion_bands(run: Path) -> list[tuple[str, float, int]]:
     The raster holds depths normal to the slope (docs/terrain.md), so a cell's volume is
     its depth times its surface area dx·dy·√(1 + |∇z|²) (∇z from the shipped DEM).
     """
-    m = _terrain()
     path = run / "rasters" / "erosion.tif"
     if not path.exists():
         return []
@@ -69,7 +57,7 @@ def erosion_bands(run: Path) -> list[tuple[str, float, int]]:
     depth = np.nan_to_num(r.data, nan=0.0)
     y = r.y_centers - m.ORIGIN[1] - m.Y_AXIS
     dist = np.abs(y)[:, None] * np.ones((1, depth.shape[1]))
-    dem = read_dem(ROOT / "src/nadare/scenario/builtin/gully-terrain/dem.tif")
+    dem = read_dem(m.OUT / "dem.tif")
     dx, dy = dem.cell_size
     zy, zx = np.gradient(dem.data, dy, dx)
     cell = dx * dy * np.sqrt(1.0 + zx**2 + zy**2)
