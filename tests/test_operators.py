@@ -10,10 +10,12 @@ from nadare.operators.mps import (
     number_density,
     pressure_gradient,
     shear_rate,
+    surface_normal_stress,
     velocity_divergence,
     viscous_acceleration,
 )
 from nadare.operators.neighbors import build_neighbor_list, sub_list
+from nadare.operators.pressure import applied_laplacian, assemble_poisson, dirichlet_source
 
 
 @pytest.fixture(params=[2, 3])
@@ -164,3 +166,88 @@ def test_shear_rate_ignores_rigid_rotation(lattice):
     grad = np.zeros((dim, dim))
     grad[0, -1], grad[-1, 0] = 1.5, -1.5
     np.testing.assert_allclose(_shear(lattice, grad), 0.0, atol=1e-9)
+
+
+def _top_surface(lattice):
+    """Particles of the top layer away from the block's sides (their neighbours lie
+    below and beside them only), with the outward normal +e_last."""
+    dim, l0, pts, ref, nb, interior = lattice
+    top = pts[:, -1].max()
+    centre = pts[:, :-1].mean(axis=0)
+    inside = np.all(
+        np.abs(pts[:, :-1] - centre)
+        < (pts[:, 0].max() - pts[:, 0].min()) / 2 - ref.re_density - 1e-9,
+        axis=1,
+    )
+    return (np.abs(pts[:, -1] - top) < 1e-9) & inside
+
+
+def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
+    """s_nn/ρ = 2ν(D_nn − tr D/d) at the free surface, with the renormalised gradient
+    exact for linear fields there (where the plain gradient model is one-sided)."""
+    dim, l0, pts, ref, nb, interior = lattice
+    grad = np.zeros((dim, dim))
+    grad[-1, -1] = 0.3  # stretching normal to the top surface
+    grad[0, 0] = -0.1
+    grad[0, -1] = 0.7  # plus a shear, which has no normal stress
+    u = pts @ grad.T
+    surface = _top_surface(lattice)
+    assert surface.sum() > 0
+    fluid = np.ones(pts.shape[0], np.uint8)
+    nu = np.full(pts.shape[0], 2.0)
+    near = sub_list(nb, pts, ref.re_density)
+
+    def normal_stress(velocity):
+        return surface_normal_stress(
+            pts,
+            velocity,
+            near.offset,
+            near.index,
+            near.period,
+            fluid,
+            surface.astype(np.uint8),
+            nu,
+            ref.re_density,
+        )
+
+    out = normal_stress(u)
+    expected = 2.0 * 2.0 * (0.3 - np.trace(grad) / dim)
+    np.testing.assert_allclose(out[surface], expected, rtol=1e-9)
+    assert np.all(out[~surface] == 0.0)
+    # compression normal to the surface would pull (negative pressure): left at zero
+    assert np.all(normal_stress(-u) == 0.0)
+
+
+def test_applied_laplacian_and_dirichlet_source(lattice):
+    """⟨∇²p⟩ from the assembled PPE coefficients is exact for p = x² at the interior, and
+    the Dirichlet term is Σ_j a_ij v_j over the neighbours that are not unknowns."""
+    dim, l0, pts, ref, nb, interior = lattice
+    n = pts.shape[0]
+    active = np.ones(n, np.uint8)
+    unknown = interior.astype(np.uint8)
+    coeff = np.empty(nb.index.shape[0], dtype=np.float32)
+    diag = np.empty(n)
+    assemble_poisson(
+        pts,
+        nb.offset,
+        nb.index,
+        nb.period,
+        active,
+        unknown,
+        ref.re_laplacian,
+        ref.lambda_laplacian,
+        ref.n0_laplacian,
+        coeff,
+        diag,
+    )
+    p = pts[:, 0] ** 2
+    lap = applied_laplacian(nb.offset, nb.index, coeff, diag, unknown, p)
+    np.testing.assert_allclose(lap[interior], 2.0, rtol=1e-6)  # float32 coefficients
+    assert np.all(lap[~interior] == 0.0)
+    values = np.where(interior, 0.0, 1.0)
+    src = dirichlet_source(nb.offset, nb.index, coeff, unknown, values)
+    rows = np.repeat(np.arange(n), np.diff(nb.offset))
+    expected = np.bincount(
+        rows, weights=coeff.astype(float) * values[nb.index] * unknown[rows], minlength=n
+    )
+    np.testing.assert_allclose(src, expected, rtol=1e-12)

@@ -9,9 +9,11 @@ Eng. JSCE 53, 1063–1068, validated their MPS Bingham model of snow with this t
 Setup (docs/validation.md, "Bingham slump test"): height = diameter = 0.1 m, Bingham
 material with φ = 0, c = τ_y, ρ = 1000 kg/m³, η = 1 Pa·s, m = 100 s (the default), on a
 no-slip plate whose wall viscosity is the material's own unyielded value (η + m τ_y)/ρ;
-l0 = H0/10 (800 fluid particles), default numerics (Δt ≤ 1 ms), one thread, t = 1 s
-(≈ 10 √(H0/g)). H: the highest centre of the fluid particles within 1.5 l0 of the axis,
-plus l0/2 (H = H0 at t = 0). About 35–40 s per case on one thread.
+l0 = H0/10 (800 fluid particles), one thread, t = 1 s (≈ 10 √(H0/g)). Numerics for a
+viscoplastic column at rest (NUMERICS below; docs/numerics.md): incremental projection with
+up to three pressure–viscosity sweeps per step, the viscous free-surface pressure, the shear
+rate of the predicted velocity, Δt ≤ 0.5 ms. H: the highest centre of the fluid particles
+within 1.5 l0 of the axis, plus l0/2 (H = H0 at t = 0). About 90 s per case on one thread.
 """
 
 from __future__ import annotations
@@ -31,6 +33,13 @@ L0 = H0 / N
 SIZE = 0.3  # tank side (m); the pile stays ≥ 5 l0 from the side walls
 END_TIME_S = 1.0
 TOLERANCE = 0.06
+#: docs/numerics.md, "Viscoplastic material at rest" (and docs/validation/slump.py)
+NUMERICS = """projection = "incremental"
+coupling_iterations = 3
+surface_pressure = "viscous"
+shear_rate_velocity = "predicted"
+max_dt_s = 0.0005
+"""
 
 
 def pashias(tau: float) -> float:
@@ -64,7 +73,7 @@ height_m = {H0!r}
 [numerics]
 spacing_m = {L0!r}
 end_time_s = {END_TIME_S!r}
-
+{NUMERICS}
 [output]
 snapshot_interval_s = {END_TIME_S!r}
 checkpoint_interval_s = {END_TIME_S!r}
@@ -77,7 +86,7 @@ def _too_far(measured: float, tau: float) -> pytest.MarkDecorator:
         strict=True,
         raises=AssertionError,
         reason=f"measured s' = {measured:.3f} at l0 = H0/10, t = 1 s, against Pashias "
-        f"{pashias(tau):.3f}: the pile creeps below yield (docs/validation.md)",
+        f"{pashias(tau):.3f}: the wide, thin pile is held by the plate (docs/validation.md)",
     )
 
 
@@ -85,11 +94,9 @@ def _too_far(measured: float, tau: float) -> pytest.MarkDecorator:
 @pytest.mark.parametrize(
     "tau",
     [
-        # passes (0.472 against 0.478), but only because the simulated curve, much flatter
-        # than Pashias's, crosses it near τ' = 0.1 (docs/validation.md)
-        0.1,
-        pytest.param(0.2, marks=_too_far(0.366, 0.2)),
-        pytest.param(0.3, marks=_too_far(0.300, 0.3)),
+        pytest.param(0.1, marks=_too_far(0.405, 0.1)),
+        0.2,  # 0.273 against 0.233
+        0.3,  # 0.143 against 0.094
     ],
 )
 def test_slump_against_pashias(tmp_path, tau):

@@ -282,3 +282,27 @@ def test_force_on_the_walls_of_a_tank_at_rest(tmp_path):
         assert (
             np.abs(t[f"{name}_f{axis}"][window]).mean() > 0.99 * t[f"{name}_force"][window].mean()
         )
+
+
+def test_replacing_terrain_walls_keeps_vector_extras():
+    """A per-particle (n, d) extra (the predicted velocity of shear_rate_velocity =
+    "predicted") survives a tile swap: kept rows stay with their particles, new walls get
+    zeros."""
+    from nadare.geometry.terrain_walls import Tile, replace_terrain
+
+    pos = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    p = Particles.from_arrays(pos, np.array([Kind.FLUID, Kind.FLUID, Kind.WALL]))
+    p.id[2] |= TERRAIN_ID_FLAG
+    p.extra["predicted_velocity"] = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [0.0, 0.0, 0.0]])
+    walls = Tile(
+        position=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),
+        kind=np.array([Kind.WALL, Kind.WALL], dtype=np.int8),
+        depth=np.array([0.05, 0.05]),
+        structure=np.full(2, -1, dtype=np.int32),
+        id=np.array([10, 11], dtype=np.int64) | TERRAIN_ID_FLAG,
+    )
+    replace_terrain(p, walls)
+    assert p.n == 4
+    np.testing.assert_array_equal(
+        p.extra["predicted_velocity"], [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [0, 0, 0], [0, 0, 0]]
+    )

@@ -44,6 +44,15 @@ from nadare.io.vtk import read_vtu  # noqa: E402
 H0, RHO, G = 0.1, 1000.0, 9.81
 ETA, M = 1.0, 100.0  # plastic viscosity (Pa s), regularisation (s, the default)
 END_TIME_S, SNAPSHOT_S, CREEP_FROM_S = 1.0, 0.05, 0.6
+#: The numerics of a viscoplastic column at rest (docs/numerics.md, "Viscoplastic material
+#: at rest"): incremental projection with three pressure–viscosity sweeps per step, the
+#: viscous free-surface pressure, the shear rate of the predicted velocity, Δt ≤ 0.5 ms.
+NUMERICS = """projection = "incremental"
+coupling_iterations = 3
+surface_pressure = "viscous"
+shear_rate_velocity = "predicted"
+max_dt_s = 0.0005
+"""
 TAUS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45)
 HERE = Path(__file__).resolve().parent
 
@@ -92,7 +101,7 @@ height_m = {H0!r}
 [numerics]
 spacing_m = {l0!r}
 end_time_s = {END_TIME_S!r}
-
+{NUMERICS}
 [output]
 snapshot_interval_s = {SNAPSHOT_S!r}
 checkpoint_interval_s = {END_TIME_S!r}

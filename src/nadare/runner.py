@@ -360,6 +360,12 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
         },
         "timings_s": tot.timings,
         "us_per_particle_step": per,
+        "projection": {
+            "mode": s.numerics.projection,
+            "mean_sweeps": tot.coupling_iterations / max(tot.steps, 1),
+            "surface_pressure": s.numerics.surface_pressure,
+            "shear_rate_velocity": s.numerics.shear_rate_velocity,
+        },
         "pressure_solver": {
             "mean_iterations": tot.iterations / max(tot.steps, 1),
             "max_iterations": tot.max_iterations,

@@ -450,7 +450,9 @@ def replace_terrain(particles: Particles, walls: Tile) -> None:
     )
     for key in list(extra):
         if key not in ("wall_depth", "structure"):
-            extra[key] = np.concatenate([extra[key][keep], np.zeros(n_new, extra[key].dtype)])
+            value = extra[key][keep]
+            fill = np.zeros((n_new,) + value.shape[1:], value.dtype)
+            extra[key] = np.concatenate([value, fill])
 
 
 def _extra(particles: Particles, key: str, keep: np.ndarray, fill) -> np.ndarray:

@@ -334,3 +334,101 @@ def structure_forces(
                 for k in range(dim):
                     part[i, s, 1, k] += density * volume * w * velocity[i, k]
     return part.sum(axis=0)
+
+
+@njit(cache=True, inline="always")
+def _inverse_moment(m, dim, out):
+    """out = m⁻¹ for the (dim × dim) top-left block of the 3 × 3 ``m``; False if singular
+    (relative determinant below 1e-6: a particle whose neighbours lie on a line/plane)."""
+    if dim == 2:
+        det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+        scale = (m[0, 0] + m[1, 1]) ** 2
+        if scale <= 0.0 or abs(det) < 1e-6 * scale:
+            return False
+        out[0, 0] = m[1, 1] / det
+        out[1, 1] = m[0, 0] / det
+        out[0, 1] = -m[0, 1] / det
+        out[1, 0] = -m[1, 0] / det
+        return True
+    det = (
+        m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+        - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+        + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])
+    )
+    scale = (m[0, 0] + m[1, 1] + m[2, 2]) ** 3
+    if scale <= 0.0 or abs(det) < 1e-6 * scale:
+        return False
+    out[0, 0] = (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]) / det
+    out[0, 1] = (m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]) / det
+    out[0, 2] = (m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]) / det
+    out[1, 0] = (m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]) / det
+    out[1, 1] = (m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]) / det
+    out[1, 2] = (m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]) / det
+    out[2, 0] = (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]) / det
+    out[2, 1] = (m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]) / det
+    out[2, 2] = (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]) / det
+    return True
+
+
+@njit(parallel=True, cache=True)
+def surface_normal_stress(position, velocity, offset, index, period, is_fluid, surface, nu, re):
+    """Normal viscous stress per unit density s_nn/ρ = 2ν'(D_nn − tr D/d) (m²/s²) at the
+    free-surface fluid particles (0 elsewhere, and where it would be negative).
+
+    The dynamic condition of a viscous free surface is σ·n = 0 with σ = −p I + 2η'D', so
+    p = 2η' D'_nn there (D' the deviatoric strain rate): a viscoplastic column whose side is
+    loaded by its weight carries a positive mean stress up to the surface, which the
+    inviscid condition p = 0 discards (docs/numerics.md, "Free-surface pressure").
+    ∇u is the renormalised (first-order consistent) MPS gradient,
+    (Σ_j w/r² Δu ⊗ r_ij)(Σ_j w/r² r_ij ⊗ r_ij)⁻¹ (Randles & Libersky 1996), exact for linear
+    fields at the surface too, where the plain gradient model of eq 11 is one-sided and
+    too small; wall neighbours enter at rest. n = −Σ_j w r_ij/|r_ij|, normalised: away
+    from the neighbours.
+    """
+    n, dim = position.shape
+    out = np.zeros(n)
+    for i in prange(n):
+        if not (is_fluid[i] and surface[i]):
+            continue
+        m = np.zeros((3, 3))
+        g = np.zeros((3, 3))
+        s = np.zeros(3)
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            r = _distance(position, i, j, period)
+            if r >= re or r <= 0.0:
+                continue
+            w = weight(r, re)
+            f = w / (r * r)
+            for p in range(dim):
+                dp = _delta(position, i, j, p, period)
+                s[p] -= w * dp / r
+                du = velocity[j, p] - velocity[i, p]
+                for q in range(dim):
+                    dq = _delta(position, i, j, q, period)
+                    m[p, q] += f * dp * dq
+                    g[p, q] += f * du * dq
+        norm = 0.0
+        for p in range(dim):
+            norm += s[p] * s[p]
+        if norm <= 0.0:
+            continue
+        norm = np.sqrt(norm)
+        inv = np.zeros((3, 3))
+        if not _inverse_moment(m, dim, inv):
+            continue
+        grad = np.zeros((3, 3))
+        for p in range(dim):
+            for q in range(dim):
+                for k in range(dim):
+                    grad[p, q] += g[p, k] * inv[k, q]
+        trace = 0.0
+        dnn = 0.0
+        for p in range(dim):
+            trace += grad[p, p]
+            for q in range(dim):
+                dnn += s[p] * grad[p, q] * s[q]
+        dnn = dnn / (norm * norm) - trace / dim
+        if dnn > 0.0:
+            out[i] = 2.0 * nu[i] * dnn
+    return out

@@ -80,10 +80,13 @@ def implicit_velocity(
     beta_max,
     ref,
     dt,
-    gravity,
+    body,
     solve,
 ) -> tuple[np.ndarray, int]:
     """u* (n, d) from the implicit viscous step; ``solve(coeff, diag, b, x)`` → iterations.
+
+    ``body``: the acceleration besides viscosity (m/s²), (d,) for gravity alone or (n, d)
+    per particle (gravity minus the old pressure gradient of the incremental projection).
 
     Returns (u*, total CG iterations over the components).
     """
@@ -110,8 +113,9 @@ def implicit_velocity(
     fluid = is_fluid.astype(bool)
     u_star = np.zeros_like(velocity)
     iterations = 0
+    body = np.broadcast_to(body, velocity.shape)
     for k in range(velocity.shape[1]):
-        b = np.where(fluid, velocity[:, k] + dt * gravity[k], 0.0)
+        b = np.where(fluid, velocity[:, k] + dt * body[:, k], 0.0)
         x = np.ascontiguousarray(velocity[:, k])
         iterations += solve(coeff, diag, b, x)
         u_star[:, k] = x

@@ -307,6 +307,11 @@ class Numerics(Strict):
     surface_beta: Annotated[float, Field(gt=0, lt=1)] = 0.97
     surface_count_beta: Annotated[float, Field(ge=0, le=1)] = 0.8
     pressure_source: Literal["mixed", "density"] = "mixed"
+    projection: Literal["standard", "incremental"] = "standard"
+    shear_rate_velocity: Literal["corrected", "predicted"] = "corrected"
+    coupling_iterations: Annotated[int, Field(ge=1, le=100)] = 1
+    coupling_tolerance: Annotated[float, Field(gt=0, lt=1)] = 0.01
+    surface_pressure: Literal["zero", "viscous"] = "zero"
     wall_surface: Literal["excluded", "dirichlet"] = "excluded"
     source_relaxation: Annotated[float, Field(ge=0, le=1)] = 0.01
     pressure_solver: Literal["cg", "amg"] = "cg"

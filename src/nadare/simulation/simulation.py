@@ -86,6 +86,8 @@ class Totals:
     collisions: int = 0
     particle_steps: int = 0
     viscous_iterations: int = 0
+    #: pressure–viscosity sweeps (1 per step unless numerics.coupling_iterations > 1)
+    coupling_iterations: int = 0
     viscosity_capped: int = 0
     lost: int = 0
     #: fluid particles put back on the terrain's bed (TerrainBoundary.restore_bed)
@@ -102,6 +104,7 @@ class Totals:
     def add(self, info: StepInfo, n: int, ratio: float) -> None:
         self.steps += 1
         self.viscous_iterations += info.viscous_iterations
+        self.coupling_iterations += info.coupling_iterations
         self.viscosity_capped += info.viscosity_capped
         self.iterations += info.iterations
         self.max_iterations = max(self.max_iterations, info.iterations)

@@ -9,6 +9,14 @@ One call of :meth:`SemiImplicitStep.advance` moves the particles by one Δt:
    term, solved by a warm-started CG;
 4. corrector u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt (u − u*), periodic wrap;
 5. erosion / deposition (SPEC §3), when the scenario has it: kinds are swapped.
+
+Options for viscoplastic material at rest (docs/numerics.md, "Viscoplastic material at
+rest"; all off by default): ``projection = "incremental"`` — the predictor carries −⟨∇pⁿ⟩/ρ
+and the PPE gives the increment (Goda 1979), repeated ``coupling_iterations`` times per
+step (pressure–viscosity sweeps, stopped when the pressure changes by less than
+``coupling_tolerance``); ``surface_pressure = "viscous"`` — free-surface particles take
+the normal viscous stress 2η'D'_nn instead of p = 0; ``shear_rate_velocity =
+"predicted"`` — γ̇ from the last u* (after the viscous solve) instead of uⁿ.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ from nadare.operators.mps import (
     number_density,
     pressure_gradient,
     shear_rate,
+    surface_normal_stress,
     velocity_divergence,
     viscous_acceleration,
     wall_distance,
@@ -35,9 +44,11 @@ from nadare.operators.neighbors import (
 )
 from nadare.operators.pressure import (
     PoissonSystem,
+    applied_laplacian,
     assemble_poisson,
     classify_unknowns,
     conjugate_gradient,
+    dirichlet_source,
 )
 from nadare.operators.solvers import PressureSolver, SolveResult
 from nadare.operators.viscous import implicit_velocity
@@ -46,6 +57,9 @@ from nadare.state import Kind, Particles
 
 #: Smallest fluid–wall-face distance (× l0) used in the no-slip mirror factor.
 WALL_DISTANCE_FLOOR = 0.1
+
+#: particles.extra key of u* kept for the next step's shear rate (m/s, (n, d)).
+PREDICTED_VELOCITY = "predicted_velocity"
 
 #: Relative diagonal shift of the pressure matrix (see :meth:`SemiImplicitStep.assemble`).
 PRESSURE_REGULARISATION = 1.0e-9
@@ -58,6 +72,9 @@ class StepSettings:
     source_mode: "mixed" — RHS = (ρ/Δt)⟨∇·u*⟩ − γ (ρ/Δt²)(n* − n0)/n0
     (Tanaka & Masunaga 2010); "density" — RHS = −(ρ/Δt²)(n* − n0)/n0 (SPEC §4 step 3).
     viscous: "implicit" or "explicit". period / box_lo: periodic axes (0 = not periodic).
+    projection: "standard" — the predictor has no pressure and the PPE gives p^{n+1};
+    "incremental" — the predictor has the old pressure gradient and the PPE gives the
+    increment p^{n+1} − pⁿ (Goda 1979; docs/numerics.md, "Incremental projection").
     """
 
     density: float
@@ -76,6 +93,11 @@ class StepSettings:
     mirror_beta_max: float = 6.0
     period: np.ndarray | None = None
     box_lo: np.ndarray | None = None
+    projection: str = "standard"
+    surface_pressure: str = "zero"
+    shear_rate_velocity: str = "corrected"
+    coupling_iterations: int = 1
+    coupling_tolerance: float = 0.01
 
 
 @dataclass
@@ -84,6 +106,7 @@ class StepInfo:
     residual: float = 0.0
     converged: bool = True
     viscous_iterations: int = 0
+    coupling_iterations: int = 1
     viscosity_capped: int = 0
     unknowns: int = 0
     surface: int = 0
@@ -171,26 +194,38 @@ class SemiImplicitStep:
         nb = self.update_neighbors(particles)
         clock.lap("neighbors")
         is_fluid, in_pressure = self.masks(particles)
-        u_star, r_star = self.predict(particles, nb, is_fluid, dt, info, clock)
+        incremental = self.settings.projection == "incremental"
+        sweeps = self.settings.coupling_iterations if incremental else 1
         near = self.near
-        info.collisions = self.collision.apply(r_star, u_star, near, is_fluid, dt)
-        n_star, count = number_density(
-            r_star, near.offset, near.index, near.period, self.ref.re_density
-        )
-        clock.lap("operators")
-        system, surface, active = self.assemble(
-            r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt
-        )
-        clock.lap("ppe_assembly")
-        result = self.solve_pressure(particles, system)
-        clock.lap("ppe_solve")
-        self.correct(particles, r_star, u_star, near, is_fluid, active, dt)
+        ppe_iterations = 0
+        for sweep in range(sweeps):
+            old_pressure = particles.pressure.copy() if incremental else None
+            u_star, r_star = self.predict(particles, nb, is_fluid, dt, info, clock)
+            info.collisions = self.collision.apply(r_star, u_star, near, is_fluid, dt)
+            n_star, count = number_density(
+                r_star, near.offset, near.index, near.period, self.ref.re_density
+            )
+            clock.lap("operators")
+            system, surface, active = self.assemble(
+                r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt, old_pressure
+            )
+            clock.lap("ppe_assembly")
+            result = self.solve_pressure(particles, system)
+            ppe_iterations += result.iterations
+            clock.lap("ppe_solve")
+            if sweep + 1 < sweeps:
+                change = np.abs(particles.pressure - old_pressure).max()
+                scale = np.abs(particles.pressure).max()
+                if change <= self.settings.coupling_tolerance * scale:
+                    break
+        info.coupling_iterations = sweep + 1
+        self.correct(particles, r_star, u_star, near, is_fluid, active, dt, old_pressure)
         clock.lap("operators")
         if self.erosion is not None:
             info.eroded, info.deposited = self.erosion.apply(particles, near)
             clock.lap("erosion")
         info.iterations, info.residual, info.converged = (
-            result.iterations,
+            ppe_iterations,
             result.residual,
             result.converged,
         )
@@ -209,7 +244,7 @@ class SemiImplicitStep:
         if self.rheology.needs_shear_rate:
             gamma = shear_rate(
                 particles.position,
-                particles.velocity,
+                self.strain_velocity(particles),
                 near.offset,
                 near.index,
                 near.period,
@@ -231,7 +266,6 @@ class SemiImplicitStep:
         """u* = u + Δt(⟨ν∇²u⟩ + g), r* = r + Δt u* for fluid particles (step 1)."""
         nu, info.viscosity_capped = self.viscosity(particles, self.near, is_fluid)
         fluid = is_fluid.astype(bool)
-        g = self.settings.gravity
         depth = particles.extra.get("wall_depth")
         if depth is None:
             depth = np.zeros(particles.n)
@@ -246,9 +280,10 @@ class SemiImplicitStep:
         )
         beta_max = self.settings.mirror_beta_max
         self.last_viscosity, self.last_wall_distance = nu, wall_dist
+        body = self.body_acceleration(particles, is_fluid)
         if self.settings.viscous == "implicit":
             clock.lap("operators")
-            u_star, info.viscous_iterations = implicit_velocity(
+            u_star, viscous_iterations = implicit_velocity(
                 particles.position,
                 particles.velocity,
                 nb,
@@ -260,9 +295,10 @@ class SemiImplicitStep:
                 beta_max,
                 self.ref,
                 dt,
-                g,
+                body,
                 self._viscous_solve,
             )
+            info.viscous_iterations += viscous_iterations
             clock.lap("viscous_solve")
         else:
             accel = np.empty_like(particles.velocity)
@@ -283,11 +319,49 @@ class SemiImplicitStep:
                 self.ref.lambda_laplacian,
                 accel,
             )
-            accel[fluid] += g
+            accel += body
             u_star = particles.velocity + dt * accel
         u_star[~fluid] = 0.0
         r_star = particles.position + dt * u_star
+        if self.settings.shear_rate_velocity == "predicted":
+            particles.extra[PREDICTED_VELOCITY] = u_star.copy()
         return u_star, r_star
+
+    def body_acceleration(self, particles: Particles, is_fluid) -> np.ndarray:
+        """Acceleration of the predictor besides viscosity (m/s²): g, (d,), or in the
+        incremental projection g − ⟨∇pⁿ⟩/ρ per particle, (n, d), with ⟨∇pⁿ⟩ at rⁿ from the
+        particles that carried the old pressure (fluid, and walls with pⁿ ≠ 0)."""
+        g = self.settings.gravity
+        if self.settings.projection != "incremental":
+            return g
+        carriers = (is_fluid.astype(bool) | (particles.pressure != 0.0)).astype(np.uint8)
+        grad = np.empty_like(particles.position)
+        near = self.near
+        pressure_gradient(
+            particles.position,
+            particles.pressure,
+            near.offset,
+            near.index,
+            near.period,
+            is_fluid,
+            carriers,
+            self.ref.re_density,
+            self.ref.n0_density,
+            grad,
+        )
+        return g[None, :] - grad / self.settings.density
+
+    def strain_velocity(self, particles: Particles) -> np.ndarray:
+        """The velocity (m/s) whose strain rate sets the apparent viscosity: uⁿ, or with
+        ``shear_rate_velocity = "predicted"`` the previous step's u* (after the viscous
+        solve, before the pressure correction; docs/numerics.md, "Shear rate of the
+        predicted velocity"). The first step, and particles that were not fluid, use uⁿ."""
+        if self.settings.shear_rate_velocity != "predicted":
+            return particles.velocity
+        predicted = particles.extra.get(PREDICTED_VELOCITY)
+        if predicted is None or predicted.shape != particles.velocity.shape:
+            return particles.velocity
+        return predicted
 
     def _viscous_solve(self, coeff, diag, b, x) -> int:
         nb = self.neighbors
@@ -304,8 +378,15 @@ class SemiImplicitStep:
         )
         return int(it)
 
-    def assemble(self, r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt):
-        """Free surface, unknowns, coefficients and source term of the PPE (steps 2–3)."""
+    def assemble(
+        self, r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt, old_pressure=None
+    ):
+        """Free surface, unknowns, coefficients and source term of the PPE (steps 2–3).
+
+        ``old_pressure`` (incremental projection): pⁿ, whose Laplacian at r* is added to
+        the source, so that p^{n+1} − pⁿ satisfies the standard equation (the Dirichlet
+        condition p^{n+1} = 0 at the free surface stays as it is).
+        """
         ref, s = self.ref, self.settings
         unknown, surface = classify_unknowns(
             r_star,
@@ -359,8 +440,29 @@ class SemiImplicitStep:
             ) * compression
         else:
             laplacian_p = -(s.density / dt**2) * compression
+        if old_pressure is not None:
+            laplacian_p = laplacian_p + applied_laplacian(
+                nb.offset, nb.index, coeff, diag, unknown, old_pressure
+            )
         unknown_mask = unknown.astype(bool)
         rhs = np.where(unknown_mask, -laplacian_p, 0.0)
+        self.surface_values = None
+        if s.surface_pressure == "viscous":
+            near = self.near
+            values = s.density * surface_normal_stress(
+                r_star,
+                u_star,
+                near.offset,
+                near.index,
+                near.period,
+                is_fluid,
+                surface,
+                self.last_viscosity,
+                ref.re_density,
+            )
+            values[unknown_mask] = 0.0
+            rhs += dirichlet_source(nb.offset, nb.index, coeff, unknown, values)
+            self.surface_values = values
         self.closed = not np.any(active.astype(bool) & ~unknown_mask)
         if self.closed and unknown_mask.any():
             # No Dirichlet particle (a box full of fluid): p is fixed only up to a constant,
@@ -371,6 +473,8 @@ class SemiImplicitStep:
     def solve_pressure(self, particles: Particles, system: PoissonSystem) -> SolveResult:
         """Solve in place into ``particles.pressure`` (warm start: the previous pressure)."""
         result = self.solver.solve(system, particles.pressure)
+        if getattr(self, "surface_values", None) is not None:
+            particles.pressure += self.surface_values
         unknown = system.unknown.astype(bool)
         if self.closed and unknown.any():
             particles.pressure[unknown] -= particles.pressure[unknown].min()
@@ -378,13 +482,17 @@ class SemiImplicitStep:
             np.maximum(particles.pressure, 0.0, out=particles.pressure)
         return result
 
-    def correct(self, particles, r_star, u_star, near, is_fluid, active, dt):
+    def correct(self, particles, r_star, u_star, near, is_fluid, active, dt, old_pressure=None):
         """u = u* − (Δt/ρ)⟨∇p⟩, r = r* + Δt(u − u*) (step 4); ``active`` as in the PPE,
-        ``near`` the short-radius list."""
+        ``near`` the short-radius list. Incremental projection (``old_pressure`` = pⁿ): the
+        gradient is that of the increment p^{n+1} − pⁿ."""
         grad = np.empty_like(r_star)
+        pressure = particles.pressure
+        if old_pressure is not None:
+            pressure = pressure - old_pressure
         pressure_gradient(
             r_star,
-            particles.pressure,
+            pressure,
             near.offset,
             near.index,
             near.period,
