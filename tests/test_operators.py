@@ -15,7 +15,7 @@ from nadare.operators.mps import (
     viscous_acceleration,
 )
 from nadare.operators.neighbors import build_neighbor_list, sub_list
-from nadare.operators.pressure import applied_laplacian, assemble_poisson, dirichlet_source
+from nadare.operators.pressure import applied_laplacian, assemble_poisson
 
 
 @pytest.fixture(params=[2, 3])
@@ -218,9 +218,10 @@ def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
     assert np.all(normal_stress(-u) == 0.0)
 
 
-def test_applied_laplacian_and_dirichlet_source(lattice):
+def test_applied_laplacian_and_dirichlet_values(lattice):
     """⟨∇²p⟩ from the assembled PPE coefficients is exact for p = x² at the interior, and
-    the Dirichlet term is Σ_j a_ij v_j over the neighbours that are not unknowns."""
+    for Dirichlet values (zero at the unknowns) it is Σ_j a_ij v_j over the neighbours that
+    are not unknowns: the term they add to the right-hand side."""
     dim, l0, pts, ref, nb, interior = lattice
     n = pts.shape[0]
     active = np.ones(n, np.uint8)
@@ -245,7 +246,7 @@ def test_applied_laplacian_and_dirichlet_source(lattice):
     np.testing.assert_allclose(lap[interior], 2.0, rtol=1e-6)  # float32 coefficients
     assert np.all(lap[~interior] == 0.0)
     values = np.where(interior, 0.0, 1.0)
-    src = dirichlet_source(nb.offset, nb.index, coeff, unknown, values)
+    src = applied_laplacian(nb.offset, nb.index, coeff, diag, unknown, values)
     rows = np.repeat(np.arange(n), np.diff(nb.offset))
     expected = np.bincount(
         rows, weights=coeff.astype(float) * values[nb.index] * unknown[rows], minlength=n

@@ -16,16 +16,20 @@ from nadare.operators.kernel import weight
 
 
 @njit(cache=True, inline="always")
-def _delta(position, i, j, k, period):
-    """(r_j − r_i)_k with the minimum-image convention on periodic axes (period[k] > 0)."""
-    d = position[j, k] - position[i, k]
-    length = period[k]
+def _wrap(d, length):
+    """Minimum image of a separation ``d`` along an axis of period ``length`` (0: none)."""
     if length > 0.0:
         if d > 0.5 * length:
             d -= length
         elif d < -0.5 * length:
             d += length
     return d
+
+
+@njit(cache=True, inline="always")
+def _delta(position, i, j, k, period):
+    """(r_j − r_i)_k with the minimum-image convention on periodic axes (period[k] > 0)."""
+    return _wrap(position[j, k] - position[i, k], period[k])
 
 
 @njit(cache=True, inline="always")

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from nadare.operators.mps import _distance
+from nadare.operators.mps import _distance, _wrap
 
 #: Cells per search radius along each axis: cells of edge radius / SPLIT, reach SPLIT.
 SPLIT = 2
@@ -141,17 +141,6 @@ def _cell_block(cell, i, dims, px, py, pz, reach):
     y0, ny = _span(cell[i, 1], dims[1], py, reach)
     z0, nz = _span(cell[i, 2], dims[2], pz, reach)
     return x0, nx, y0, ny, z0, nz
-
-
-@njit(cache=True, inline="always")
-def _wrap(d, length):
-    """Minimum image of a separation ``d`` along an axis of period ``length`` (0: none)."""
-    if length > 0.0:
-        if d > 0.5 * length:
-            d -= length
-        elif d < -0.5 * length:
-            d += length
-    return d
 
 
 @njit(cache=True)

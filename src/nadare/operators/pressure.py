@@ -106,8 +106,9 @@ def applied_laplacian(offset, index, coeff, diag, unknown, pressure):
     """⟨∇²p⟩_i = Σ_j a_ij (p_j − p_i) of a given field at the unknowns (Pa/m², eq 12),
     from the assembled coefficients (so over the same active neighbours); 0 elsewhere.
 
-    Used by the incremental projection: the equation for p^{n+1} gets ⟨∇²pⁿ⟩ added to
-    its source, so that what is solved for is the increment p^{n+1} − pⁿ.
+    Used for the known part of the pressure: the incremental projection adds ⟨∇²pⁿ⟩ to
+    the source (so that what is solved for is the increment p^{n+1} − pⁿ), and known
+    Dirichlet values v (zero at the unknowns) enter b as −⟨∇²v⟩ = −Σ_j a_ij v_j.
     """
     n = unknown.shape[0]
     out = np.zeros(n)
@@ -117,24 +118,6 @@ def applied_laplacian(offset, index, coeff, diag, unknown, pressure):
         s = -diag[i] * pressure[i]
         for a in range(offset[i], offset[i + 1]):
             s += coeff[a] * pressure[index[a]]
-        out[i] = s
-    return out
-
-
-@njit(parallel=True, cache=True)
-def dirichlet_source(offset, index, coeff, unknown, values):
-    """Σ_j a_ij v_j over the neighbours j that are not unknowns: what known (Dirichlet)
-    pressures v_j (Pa) add to b_i of the unknowns (Pa/m²); 0 elsewhere."""
-    n = unknown.shape[0]
-    out = np.zeros(n)
-    for i in prange(n):
-        if not unknown[i]:
-            continue
-        s = 0.0
-        for a in range(offset[i], offset[i + 1]):
-            j = index[a]
-            if not unknown[j]:
-                s += coeff[a] * values[j]
         out[i] = s
     return out
 
@@ -282,6 +265,8 @@ class PoissonSystem:
     diag: np.ndarray
     unknown: np.ndarray
     rhs: np.ndarray
+    #: known pressures (Pa) of the Dirichlet particles (0 at the unknowns); None: all 0
+    dirichlet: np.ndarray | None = None
 
     @property
     def size(self) -> int:

@@ -48,7 +48,6 @@ from nadare.operators.pressure import (
     assemble_poisson,
     classify_unknowns,
     conjugate_gradient,
-    dirichlet_source,
 )
 from nadare.operators.solvers import PressureSolver, SolveResult
 from nadare.operators.viscous import implicit_velocity
@@ -198,9 +197,24 @@ class SemiImplicitStep:
         sweeps = self.settings.coupling_iterations if incremental else 1
         near = self.near
         ppe_iterations = 0
+        depth = particles.extra.get("wall_depth")
+        if depth is None:
+            depth = np.zeros(particles.n)
+        wall_dist = wall_distance(
+            particles.position,
+            nb.offset,
+            nb.index,
+            nb.period,
+            is_fluid,
+            depth,
+            WALL_DISTANCE_FLOOR * self.ref.spacing,
+        )
+        self.last_wall_distance = wall_dist
         for sweep in range(sweeps):
             old_pressure = particles.pressure.copy() if incremental else None
-            u_star, r_star = self.predict(particles, nb, is_fluid, dt, info, clock)
+            u_star, r_star = self.predict(
+                particles, nb, is_fluid, depth, wall_dist, dt, info, clock
+            )
             info.collisions = self.collision.apply(r_star, u_star, near, is_fluid, dt)
             n_star, count = number_density(
                 r_star, near.offset, near.index, near.period, self.ref.re_density
@@ -261,25 +275,24 @@ class SemiImplicitStep:
         return nu, capped
 
     def predict(
-        self, particles: Particles, nb: NeighborList, is_fluid, dt: float, info: StepInfo, clock
+        self,
+        particles: Particles,
+        nb: NeighborList,
+        is_fluid,
+        depth,
+        wall_dist,
+        dt: float,
+        info: StepInfo,
+        clock,
     ):
-        """u* = u + Δt(⟨ν∇²u⟩ + g), r* = r + Δt u* for fluid particles (step 1)."""
+        """u* = u + Δt(⟨ν∇²u⟩ + g), r* = r + Δt u* for fluid particles (step 1).
+
+        ``depth``: the wall particles' depth below the wall face, ``wall_dist``: each fluid
+        particle's distance to the wall face (m; the no-slip mirror's inputs)."""
         nu, info.viscosity_capped = self.viscosity(particles, self.near, is_fluid)
         fluid = is_fluid.astype(bool)
-        depth = particles.extra.get("wall_depth")
-        if depth is None:
-            depth = np.zeros(particles.n)
-        wall_dist = wall_distance(
-            particles.position,
-            nb.offset,
-            nb.index,
-            nb.period,
-            is_fluid,
-            depth,
-            WALL_DISTANCE_FLOOR * self.ref.spacing,
-        )
         beta_max = self.settings.mirror_beta_max
-        self.last_viscosity, self.last_wall_distance = nu, wall_dist
+        self.last_viscosity = nu
         body = self.body_acceleration(particles, is_fluid)
         if self.settings.viscous == "implicit":
             clock.lap("operators")
@@ -440,16 +453,11 @@ class SemiImplicitStep:
             ) * compression
         else:
             laplacian_p = -(s.density / dt**2) * compression
-        if old_pressure is not None:
-            laplacian_p = laplacian_p + applied_laplacian(
-                nb.offset, nb.index, coeff, diag, unknown, old_pressure
-            )
         unknown_mask = unknown.astype(bool)
-        rhs = np.where(unknown_mask, -laplacian_p, 0.0)
-        self.surface_values = None
+        dirichlet = None
         if s.surface_pressure == "viscous":
             near = self.near
-            values = s.density * surface_normal_stress(
+            dirichlet = s.density * surface_normal_stress(
                 r_star,
                 u_star,
                 near.offset,
@@ -460,21 +468,30 @@ class SemiImplicitStep:
                 self.last_viscosity,
                 ref.re_density,
             )
-            values[unknown_mask] = 0.0
-            rhs += dirichlet_source(nb.offset, nb.index, coeff, unknown, values)
-            self.surface_values = values
+            dirichlet[unknown_mask] = 0.0
+        # The known part of the pressure: pⁿ (incremental projection) less the Dirichlet
+        # values, whose Laplacian moves to the right-hand side.
+        known = None if old_pressure is None else old_pressure
+        if dirichlet is not None:
+            known = -dirichlet if known is None else known - dirichlet
+        if known is not None:
+            laplacian_p = laplacian_p + applied_laplacian(
+                nb.offset, nb.index, coeff, diag, unknown, known
+            )
+        rhs = np.where(unknown_mask, -laplacian_p, 0.0)
         self.closed = not np.any(active.astype(bool) & ~unknown_mask)
         if self.closed and unknown_mask.any():
             # No Dirichlet particle (a box full of fluid): p is fixed only up to a constant,
             # so make the source consistent (zero mean) and fix the gauge after the solve.
             rhs[unknown_mask] -= rhs[unknown_mask].mean()
-        return PoissonSystem(nb.offset, nb.index, coeff, diag, unknown, rhs), surface, active
+        system = PoissonSystem(nb.offset, nb.index, coeff, diag, unknown, rhs, dirichlet)
+        return system, surface, active
 
     def solve_pressure(self, particles: Particles, system: PoissonSystem) -> SolveResult:
         """Solve in place into ``particles.pressure`` (warm start: the previous pressure)."""
         result = self.solver.solve(system, particles.pressure)
-        if getattr(self, "surface_values", None) is not None:
-            particles.pressure += self.surface_values
+        if system.dirichlet is not None:
+            particles.pressure += system.dirichlet
         unknown = system.unknown.astype(bool)
         if self.closed and unknown.any():
             particles.pressure[unknown] -= particles.pressure[unknown].min()
