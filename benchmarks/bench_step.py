@@ -23,16 +23,20 @@ import time
 from pathlib import Path
 
 SNOW = ['material.rheology="bingham-dilatant"', 'numerics.viscous="implicit"']
+#: the stress-divergence operator: one block CG for the three components (viscous.py)
+SNOW_STRESS = [*SNOW, 'numerics.viscous_operator="stress"']
 CASES = {
     # name: (scenario, spacing m, warm-up steps, timed steps, extra overrides)
     "2d-7k": ("dambreak-2d", 0.0013, 20, 200, []),
     "3d-100k": ("dambreak-3d", 0.0066, 3, 10, []),
     "3d-100k-snow": ("dambreak-3d", 0.0066, 3, 10, SNOW),
+    "3d-100k-snow-stress": ("dambreak-3d", 0.0066, 3, 10, SNOW_STRESS),
 }
 QUICK = {
     "2d-7k": ("dambreak-2d", 0.0028575, 5, 50, []),
     "3d-100k": ("dambreak-3d", 0.02, 2, 5, []),
     "3d-100k-snow": ("dambreak-3d", 0.02, 2, 5, SNOW),
+    "3d-100k-snow-stress": ("dambreak-3d", 0.02, 2, 5, SNOW_STRESS),
 }
 
 

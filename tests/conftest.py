@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from nadare.geometry.lattice import lattice_points
+from nadare.operators.kernel import reference_values
+from nadare.operators.neighbors import build_neighbor_list
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -17,3 +22,22 @@ def validation_dir() -> Path:
     if not path.is_dir():
         pytest.skip("shared/validation is not beside this checkout")
     return path
+
+
+@pytest.fixture(params=[2, 3])
+def lattice(request):
+    """A square/cubic lattice (l0 = 0.1 m) in random order, its reference values, neighbour
+    list at re_laplacian and the particles whose full neighbourhood lies inside."""
+    dim = request.param
+    l0 = 0.1
+    n = 12 if dim == 2 else 9
+    pts = lattice_points(np.zeros(dim), np.full(dim, n * l0), l0)
+    rng = np.random.default_rng(0)
+    pts = pts[rng.permutation(pts.shape[0])]
+    re_lap = (4.0 if dim == 2 else 3.1) * l0
+    ref = reference_values(l0, dim, 2.1 * l0, re_lap)
+    nb = build_neighbor_list(pts, re_lap)
+    centre = np.full(dim, n * l0 / 2)
+    interior = np.all(np.abs(pts - centre) < n * l0 / 2 - re_lap - 1e-9, axis=1)
+    assert interior.sum() > 0
+    return dim, l0, pts, ref, nb, interior

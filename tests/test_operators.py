@@ -2,10 +2,7 @@
 divergence and Laplacian models exact for linear / quadratic fields at interior particles."""
 
 import numpy as np
-import pytest
 
-from nadare.geometry.lattice import lattice_points
-from nadare.operators.kernel import reference_values
 from nadare.operators.mps import (
     number_density,
     pressure_gradient,
@@ -16,23 +13,6 @@ from nadare.operators.mps import (
 )
 from nadare.operators.neighbors import build_neighbor_list, sub_list
 from nadare.operators.pressure import applied_laplacian, assemble_poisson
-
-
-@pytest.fixture(params=[2, 3])
-def lattice(request):
-    dim = request.param
-    l0 = 0.1
-    n = 12 if dim == 2 else 9
-    pts = lattice_points(np.zeros(dim), np.full(dim, n * l0), l0)
-    rng = np.random.default_rng(0)
-    pts = pts[rng.permutation(pts.shape[0])]
-    re_lap = (4.0 if dim == 2 else 3.1) * l0
-    ref = reference_values(l0, dim, 2.1 * l0, re_lap)
-    nb = build_neighbor_list(pts, re_lap)
-    centre = np.full(dim, n * l0 / 2)
-    interior = np.all(np.abs(pts - centre) < n * l0 / 2 - re_lap - 1e-9, axis=1)
-    assert interior.sum() > 0
-    return dim, l0, pts, ref, nb, interior
 
 
 def test_neighbor_list_matches_brute_force(lattice):
@@ -214,8 +194,8 @@ def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
     expected = 2.0 * 2.0 * (0.3 - np.trace(grad) / dim)
     np.testing.assert_allclose(out[surface], expected, rtol=1e-9)
     assert np.all(out[~surface] == 0.0)
-    # compression normal to the surface would pull (negative pressure): left at zero
-    assert np.all(normal_stress(-u) == 0.0)
+    # thinning normal to the surface pulls (negative; the step clips it with the pressure)
+    np.testing.assert_allclose(normal_stress(-u)[surface], -expected, rtol=1e-9)
 
 
 def test_applied_laplacian_and_dirichlet_values(lattice):

@@ -116,11 +116,14 @@ figures = false
     return u, exact, run_json(out)
 
 
+@pytest.mark.parametrize("operator", ["laplacian", "stress"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_poiseuille_implicit_at_courant_step(tmp_path, dim):
+def test_poiseuille_implicit_at_courant_step(tmp_path, dim, operator):
     # l0 = H/20, ν = 1 m²/s: Δt = C √(l0/g) = 3.2 ms (Courant would allow 0.16 s), 5,000
-    # times the explicit limit 0.1 l0²/ν; 0.1 s is 400 viscous time scales H²/(π²ν)
-    u, exact, info = poiseuille(tmp_path, dim, 0.0025, "implicit", 0.1)
+    # times the explicit limit 0.1 l0²/ν; 0.1 s is 400 viscous time scales H²/(π²ν).
+    # "stress": the stress-divergence operator, ∇·(2νD), with the same walls.
+    extra = [f"numerics.viscous_operator={operator}"]
+    u, exact, info = poiseuille(tmp_path, dim, 0.0025, "implicit", 0.1, extra)
     assert info["steps"] < 40
     error = np.linalg.norm(u - exact) / np.linalg.norm(exact)
     assert error < 0.03, f"L2 relative error {error:.4f}"
@@ -131,6 +134,16 @@ def test_poiseuille_explicit_agrees_2d(tmp_path):
     # explicit: Δt = 0.1 l0²/ν = 6.25e-7 s; 2.5 ms is 10 viscous time scales H²/(π²ν)
     u_exp, _, info = poiseuille(tmp_path / "b", 2, 0.0025, "explicit", 0.0025)
     assert info["steps"] > 3000
+    error = np.linalg.norm(u_exp - exact) / np.linalg.norm(exact)
+    assert error < 0.03, f"L2 relative error {error:.4f}"
+    assert np.linalg.norm(np.sort(u_exp) - np.sort(u_imp)) / np.linalg.norm(u_imp) < 0.01
+
+
+def test_poiseuille_explicit_agrees_stress_operator_2d(tmp_path):
+    extra = ["numerics.viscous_operator=stress"]
+    u_imp, exact, _ = poiseuille(tmp_path / "a", 2, 0.0025, "implicit", 0.1, extra)
+    # explicit stability of the stress form, (2/κ)Σ ν w e eᵀ, is like the Laplacian's
+    u_exp, _, info = poiseuille(tmp_path / "b", 2, 0.0025, "explicit", 0.0025, extra)
     error = np.linalg.norm(u_exp - exact) / np.linalg.norm(exact)
     assert error < 0.03, f"L2 relative error {error:.4f}"
     assert np.linalg.norm(np.sort(u_exp) - np.sort(u_imp)) / np.linalg.norm(u_imp) < 0.01

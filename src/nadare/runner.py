@@ -374,6 +374,8 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
         "collisions": tot.collisions,
         "viscous_solver": {
             "mode": s.numerics.viscous,
+            "operator": s.numerics.viscous_operator,
+            "wall_viscosity": s.numerics.wall_viscosity,
             "mean_iterations": tot.viscous_iterations / max(tot.steps, 1),
         },
         "viscosity_capped_particle_steps": tot.viscosity_capped,

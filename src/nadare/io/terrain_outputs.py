@@ -167,7 +167,8 @@ class TerrainWriter:
             st.last_active.astype(np.uint8),
             p.extra["structure"].astype(np.int64),
             len(self.names),
-            st.rheology.wall_viscosity,
+            st.last_viscosity,
+            st.wall_pair_viscosity,
             p.extra["wall_depth"],
             st.last_wall_distance,
             st.settings.mirror_beta_max,
@@ -176,6 +177,7 @@ class TerrainWriter:
             ref.re_laplacian,
             ref.n0_laplacian,
             ref.lambda_laplacian,
+            st.viscous_stress_moment,
             self.volume,
             self.density,
         )

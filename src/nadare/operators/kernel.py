@@ -41,6 +41,8 @@ class ReferenceValues:
     count0 : neighbours within re_density of an interior particle
     n0_laplacian : number density with re_laplacian (the n0 in eq 12)
     lambda_laplacian : λ = Σ w r² / Σ w with re_laplacian (eq 13), m²
+    stress_moment : κ = Σ w r² e_x² e_y² with re_laplacian, m² (the fourth moment that
+        normalises the stress-divergence viscous operator, docs/numerics.md)
     """
 
     spacing: float
@@ -51,6 +53,7 @@ class ReferenceValues:
     count0: int
     n0_laplacian: float
     lambda_laplacian: float
+    stress_moment: float
 
 
 def lattice_offsets(spacing: float, dim: int, radius: float) -> np.ndarray:
@@ -84,4 +87,5 @@ def reference_values(
         count0=int(off_n.shape[0]),
         n0_laplacian=float(w_l.sum()),
         lambda_laplacian=float((w_l * r_l**2).sum() / w_l.sum()),
+        stress_moment=float((w_l * off_l[:, 0] ** 2 * off_l[:, 1] ** 2 / r_l**2).sum()),
     )

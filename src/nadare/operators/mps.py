@@ -115,11 +115,14 @@ def mirror_factor(depth_j, distance_i, beta_max):
 @njit(cache=True, inline="always")
 def pair_viscosity(nu, i, j, is_fluid, nu_wall, depth, wall_dist, beta_max):
     """ν_ij (m²/s) of the Laplacian's pair: the harmonic mean 2ν_iν_j/(ν_i+ν_j) for two
-    fluid particles, ν_wall (1 + β) for a wall particle at rest (no-slip mirror)."""
+    fluid particles, ν_wall (1 + β) for a wall particle at rest (no-slip mirror); a
+    negative ``nu_wall`` stands for the fluid particle's own ν_i (numerics.wall_viscosity =
+    "fluid": a no-slip wall at which the material shears with its own rheology)."""
     if is_fluid[j]:
         s = nu[i] + nu[j]
         return 2.0 * nu[i] * nu[j] / s if s > 0.0 else 0.0
-    return nu_wall * mirror_factor(depth[j], wall_dist[i], beta_max)
+    wall = nu[i] if nu_wall < 0.0 else nu_wall
+    return wall * mirror_factor(depth[j], wall_dist[i], beta_max)
 
 
 @njit(parallel=True, cache=True)
@@ -283,6 +286,7 @@ def structure_forces(
     active,
     structure,
     n_structures,
+    nu,
     nu_wall,
     depth,
     wall_dist,
@@ -292,6 +296,7 @@ def structure_forces(
     re_laplacian,
     n0_laplacian,
     lam,
+    stress_moment,
     volume,
     density,
 ):
@@ -308,12 +313,17 @@ def structure_forces(
     here, hence p_i + p_j rather than their mean. (The p̂-shifted difference that moves
     the fluid is not pairwise antisymmetric and does not give the force.) Checked against
     ρ g h² L / 2 on a wall of a tank at rest (tests/test_terrain.py). Viscous: the
-    reaction of the no-slip wall term of eq 12, ρ V (2d/λn0) ν_wall (1 + β) w u_i.
+    reaction of the no-slip wall term of the viscous operator, with the pair viscosity
+    ν_iw of :func:`pair_viscosity` (ν_wall (1 + β), or the fluid's own ν_i (1 + β) when
+    ``nu_wall`` < 0): ρ V (2d/λn0) ν_iw w u_i for the Laplacian (eq 12), or, when
+    ``stress_moment`` κ > 0, ρ V (2/κ) ν_iw w (u_i·e_ij) e_ij for the stress-divergence
+    operator (operators/viscous.py).
     """
     n, dim = position.shape
     part = np.zeros((n, n_structures, 2, dim))
     cg = dim / n0_density
-    cv = 2.0 * dim / (lam * n0_laplacian)
+    stress = stress_moment > 0.0
+    cv = 2.0 / stress_moment if stress else 2.0 * dim / (lam * n0_laplacian)
     for i in prange(n):
         if not is_fluid[i]:
             continue
@@ -329,14 +339,18 @@ def structure_forces(
                 for k in range(dim):
                     part[i, s, 0, k] += f * _delta(position, i, j, k, period)
             if r < re_laplacian:
-                w = (
-                    cv
-                    * weight(r, re_laplacian)
-                    * nu_wall
-                    * mirror_factor(depth[j], wall_dist[i], beta_max)
-                )
-                for k in range(dim):
-                    part[i, s, 1, k] += density * volume * w * velocity[i, k]
+                w = cv * weight(r, re_laplacian)
+                w *= pair_viscosity(nu, i, j, is_fluid, nu_wall, depth, wall_dist, beta_max)
+                if stress:
+                    proj = 0.0
+                    for k in range(dim):
+                        proj += velocity[i, k] * _delta(position, i, j, k, period) / r
+                    for k in range(dim):
+                        e = _delta(position, i, j, k, period) / r
+                        part[i, s, 1, k] += density * volume * w * proj * e
+                else:
+                    for k in range(dim):
+                        part[i, s, 1, k] += density * volume * w * velocity[i, k]
     return part.sum(axis=0)
 
 
@@ -377,7 +391,8 @@ def _inverse_moment(m, dim, out):
 @njit(parallel=True, cache=True)
 def surface_normal_stress(position, velocity, offset, index, period, is_fluid, surface, nu, re):
     """Normal viscous stress per unit density s_nn/ρ = 2ν'(D_nn − tr D/d) (m²/s²) at the
-    free-surface fluid particles (0 elsewhere, and where it would be negative).
+    free-surface fluid particles (0 elsewhere); negative in a thinning surface layer (the
+    step clips it at 0 with ``clip_negative_pressure``).
 
     The dynamic condition of a viscous free surface is σ·n = 0 with σ = −p I + 2η'D', so
     p = 2η' D'_nn there (D' the deviatoric strain rate): a viscoplastic column whose side is
@@ -433,6 +448,5 @@ def surface_normal_stress(position, velocity, offset, index, period, is_fluid, s
             for q in range(dim):
                 dnn += s[p] * grad[p, q] * s[q]
         dnn = dnn / (norm * norm) - trace / dim
-        if dnn > 0.0:
-            out[i] = 2.0 * nu[i] * dnn
+        out[i] = 2.0 * nu[i] * dnn
     return out

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from nadare.operators.kernel import weight
-from nadare.operators.mps import _distance, pair_viscosity
+from nadare.operators.mps import _distance, _wrap, pair_viscosity
 
 
 @njit(parallel=True, cache=True)
@@ -120,3 +120,337 @@ def implicit_velocity(
         iterations += solve(coeff, diag, b, x)
         u_star[:, k] = x
     return u_star, iterations
+
+
+# -- stress-divergence form: ∇·(2ν D) for variable viscosity -------------------------------
+#
+# The Laplacian model ⟨ν∇²u⟩ with pair viscosities approximates ∇·(ν∇u); with a variable
+# apparent viscosity the momentum equation needs ∇·(2νD) = ∇·(ν∇u) + ∇·(ν∇uᵀ), whose
+# second part, (∇u)ᵀ∇ν for a solenoidal u, the Laplacian drops. The pair form
+#
+#     ⟨∇·(2νD)⟩_i = (2/κ) Σ_j ν_ij w_ij ((u_j − u_i)·e_ij) e_ij,   e_ij = r_ij/|r_ij|,
+#
+# κ = Σ w r² e_x² e_y² of the reference lattice (ReferenceValues.stress_moment), keeps it:
+# a Taylor expansion with the isotropic fourth moment Σ w r² e_a e_b e_c e_d =
+# κ(δ_ab δ_cd + δ_ac δ_bd + δ_ad δ_bc) gives ∇·(ν∇u) + (∇u)ᵀ∇ν + ∇(ν∇·u) + ν∇(∇·u), i.e.
+# ∇·(2νD) plus a bulk-viscous (grad-div) part that vanishes for ∇·u = 0. It is the radial
+# pair force of SPH viscosities (Monaghan 1997, J. Comput. Phys. 136, 298; Español &
+# Revenga 2003, Phys. Rev. E 67, 026705, with their two coefficients set so that the
+# deviatoric and the transpose parts carry the same viscosity). Each pair acts along
+# e_ij, so the implicit system couples the velocity components through the d×d blocks
+# ν_ij w_ij e_ij e_ijᵀ; it stays symmetric positive definite and is solved by a
+# block-Jacobi CG. docs/numerics.md, "Stress-divergence viscous operator".
+
+
+@njit(cache=True, inline="always")
+def _pair_direction(position, i, j, period, e):
+    """Writes e_ij = (r_j − r_i)/|r_j − r_i| (minimum image) into ``e``; returns |r_ij|."""
+    dim = position.shape[1]
+    r2 = 0.0
+    for k in range(dim):
+        d = _wrap(position[j, k] - position[i, k], period[k])
+        e[k] = d
+        r2 += d * d
+    r = np.sqrt(r2)
+    if r > 0.0:
+        for k in range(dim):
+            e[k] /= r
+    return r
+
+
+@njit(cache=True, inline="always")
+def _invert_block(a, out):
+    """Inverse of a symmetric 2×2 or 3×3 matrix ``a`` into ``out`` (cofactors)."""
+    if a.shape[0] == 2:
+        det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+        out[0, 0] = a[1, 1] / det
+        out[1, 1] = a[0, 0] / det
+        out[0, 1] = -a[0, 1] / det
+        out[1, 0] = -a[1, 0] / det
+        return
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    out[0, 0] = c00 / det
+    out[1, 0] = c01 / det
+    out[2, 0] = c02 / det
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) / det
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) / det
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) / det
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) / det
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) / det
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / det
+
+
+@njit(parallel=True, cache=True)
+def stress_viscous_acceleration(
+    position,
+    velocity,
+    offset,
+    index,
+    period,
+    is_fluid,
+    nu,
+    nu_wall,
+    depth,
+    wall_dist,
+    beta_max,
+    re,
+    kappa,
+    out,
+):
+    """⟨∇·(2νD)⟩_i (m/s², (n, d); 0 for walls): (2/κ) Σ_j ν_ij w_ij ((u_j − u_i)·e_ij) e_ij.
+
+    ν_ij as in the Laplacian (:func:`pair_viscosity`: harmonic mean, ν_wall (1 + β) for a
+    wall at rest with the no-slip mirror velocity −β u_i); κ in m² (stress_moment).
+    """
+    n, dim = position.shape
+    c = 2.0 / kappa
+    for i in prange(n):
+        for k in range(dim):
+            out[i, k] = 0.0
+        if not is_fluid[i]:
+            continue
+        e = np.empty(dim)
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            r = _pair_direction(position, i, j, period, e)
+            if r >= re:
+                continue
+            v = c * weight(r, re)
+            v *= pair_viscosity(nu, i, j, is_fluid, nu_wall, depth, wall_dist, beta_max)
+            proj = 0.0
+            for k in range(dim):
+                du = velocity[j, k] - velocity[i, k] if is_fluid[j] else -velocity[i, k]
+                proj += du * e[k]
+            for k in range(dim):
+                out[i, k] += v * proj * e[k]
+
+
+@njit(parallel=True, cache=True)
+def assemble_stress_viscous(
+    position,
+    offset,
+    index,
+    period,
+    is_fluid,
+    nu,
+    nu_wall,
+    depth,
+    wall_dist,
+    beta_max,
+    re,
+    kappa,
+    dt,
+    coeff,
+    direction,
+    block,
+    block_inv,
+):
+    """The implicit stress-divergence system (I − Δt⟨∇·(2νD)⟩) u* = b.
+
+    Per neighbour entry: ``coeff`` = Δt (2/κ) ν_ij w_ij for a fluid neighbour (0 otherwise)
+    and ``direction`` = e_ij; per particle the d×d diagonal ``block`` I + Σ_j Δt (2/κ) ν_ij
+    w_ij e_ij e_ijᵀ (walls included) and its inverse ``block_inv`` (identity for walls).
+    """
+    n, dim = position.shape
+    c = 2.0 / kappa
+    for i in prange(n):
+        for k in range(dim):
+            for m in range(dim):
+                block[i, k, m] = 1.0 if k == m else 0.0
+        e = np.empty(dim)
+        for a in range(offset[i], offset[i + 1]):
+            coeff[a] = 0.0
+            for k in range(dim):
+                direction[a, k] = 0.0
+            if not is_fluid[i]:
+                continue
+            j = index[a]
+            r = _pair_direction(position, i, j, period, e)
+            if r >= re:
+                continue
+            v = dt * c * weight(r, re)
+            v *= pair_viscosity(nu, i, j, is_fluid, nu_wall, depth, wall_dist, beta_max)
+            for k in range(dim):
+                direction[a, k] = e[k]
+            for k in range(dim):  # from the stored (float32) e: A u = u for uniform u
+                for m in range(dim):
+                    block[i, k, m] += v * direction[a, k] * direction[a, m]
+            if is_fluid[j]:
+                coeff[a] = v
+        _invert_block(block[i], block_inv[i])
+
+
+@njit(parallel=True, cache=True)
+def _stress_matvec(offset, index, coeff, direction, block, active, x, y):
+    """y = A x for the stress system; returns x·y (one parallel pass)."""
+    n, dim = x.shape
+    total = 0.0
+    for i in prange(n):
+        for k in range(dim):
+            y[i, k] = 0.0
+        if not active[i]:
+            continue
+        for k in range(dim):
+            acc = 0.0
+            for m in range(dim):
+                acc += block[i, k, m] * x[i, m]
+            y[i, k] = acc
+        for a in range(offset[i], offset[i + 1]):
+            v = coeff[a]
+            if v == 0.0:
+                continue
+            j = index[a]
+            proj = 0.0
+            for k in range(dim):
+                proj += direction[a, k] * x[j, k]
+            for k in range(dim):
+                y[i, k] -= v * proj * direction[a, k]
+        for k in range(dim):
+            total += x[i, k] * y[i, k]
+    return total
+
+
+@njit(parallel=True, cache=True)
+def _block_precondition(block_inv, active, r, z):
+    """z = D⁻¹ r (block Jacobi); returns (r·r, r·z)."""
+    n, dim = r.shape
+    rr = 0.0
+    rz = 0.0
+    for i in prange(n):
+        for k in range(dim):
+            acc = 0.0
+            if active[i]:
+                for m in range(dim):
+                    acc += block_inv[i, k, m] * r[i, m]
+            z[i, k] = acc
+            rr += r[i, k] * r[i, k]
+            rz += r[i, k] * acc
+    return rr, rz
+
+
+@njit(parallel=True, cache=True)
+def _axpy_pair(x, p, r, q, alpha):
+    """x += αp, r −= αq."""
+    n, dim = x.shape
+    for i in prange(n):
+        for k in range(dim):
+            x[i, k] += alpha * p[i, k]
+            r[i, k] -= alpha * q[i, k]
+
+
+@njit(parallel=True, cache=True)
+def _new_direction(p, z, beta):
+    n, dim = p.shape
+    for i in prange(n):
+        for k in range(dim):
+            p[i, k] = z[i, k] + beta * p[i, k]
+
+
+@njit(cache=True)
+def block_conjugate_gradient(
+    offset, index, coeff, direction, block, block_inv, active, b, x, tol, max_iter
+):
+    """Block-Jacobi preconditioned CG for the stress system; ``x`` (n, d) is the warm
+    start and result (rows that are not ``active`` are 0). Stops when ‖r‖ ≤ tol ‖b‖.
+    Returns (iterations, relative residual)."""
+    n, dim = x.shape
+    bb = 0.0
+    for i in range(n):
+        for k in range(dim):
+            if not active[i]:
+                x[i, k] = 0.0
+                b[i, k] = 0.0
+            bb += b[i, k] * b[i, k]
+    if bb == 0.0:
+        return 0, 0.0
+    bnorm = np.sqrt(bb)
+    q = np.empty_like(x)
+    _stress_matvec(offset, index, coeff, direction, block, active, x, q)
+    r = b - q
+    z = np.empty_like(x)
+    rr, rz = _block_precondition(block_inv, active, r, z)
+    p = z.copy()
+    rel = np.sqrt(rr) / bnorm
+    it = 0
+    while rel > tol and it < max_iter:
+        pq = _stress_matvec(offset, index, coeff, direction, block, active, p, q)
+        alpha = rz / pq
+        _axpy_pair(x, p, r, q, alpha)
+        rr, rz_new = _block_precondition(block_inv, active, r, z)
+        it += 1
+        rel = np.sqrt(rr) / bnorm
+        if rel <= tol:
+            break
+        _new_direction(p, z, rz_new / rz)
+        rz = rz_new
+    return it, rel
+
+
+def implicit_stress_velocity(
+    position,
+    velocity,
+    neighbors,
+    is_fluid,
+    nu,
+    nu_wall,
+    depth,
+    wall_dist,
+    beta_max,
+    ref,
+    dt,
+    body,
+    tol,
+    max_iter,
+) -> tuple[np.ndarray, int]:
+    """u* (n, d) of (I − Δt⟨∇·(2νD)⟩) u* = u + Δt body, one coupled solve of all the
+    components (block-Jacobi CG, warm-started from uⁿ). Arguments as
+    :func:`implicit_velocity`; ``tol``, ``max_iter``: the CG's relative residual and cap.
+
+    Returns (u*, CG iterations).
+    """
+    n, dim = position.shape
+    entries = neighbors.index.shape[0]
+    coeff = np.empty(entries)
+    direction = np.empty((entries, dim), dtype=np.float32)
+    block = np.empty((n, dim, dim))
+    block_inv = np.empty((n, dim, dim))
+    assemble_stress_viscous(
+        position,
+        neighbors.offset,
+        neighbors.index,
+        neighbors.period,
+        is_fluid,
+        nu,
+        nu_wall,
+        depth,
+        wall_dist,
+        beta_max,
+        ref.re_laplacian,
+        ref.stress_moment,
+        dt,
+        coeff,
+        direction,
+        block,
+        block_inv,
+    )
+    fluid = is_fluid.astype(bool)
+    body = np.broadcast_to(body, velocity.shape)
+    b = np.where(fluid[:, None], velocity + dt * body, 0.0)
+    x = np.ascontiguousarray(velocity, dtype=np.float64).copy()
+    iterations, _ = block_conjugate_gradient(
+        neighbors.offset,
+        neighbors.index,
+        coeff,
+        direction,
+        block,
+        block_inv,
+        is_fluid,
+        b,
+        x,
+        tol,
+        max_iter,
+    )
+    return x, int(iterations)

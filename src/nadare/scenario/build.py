@@ -303,6 +303,8 @@ def build_step(s: Scenario, geo: Geometry) -> SemiImplicitStep:
         reorder_every=num.reorder_every,
         wall_surface=num.wall_surface,
         viscous=num.viscous,
+        viscous_operator=num.viscous_operator,
+        wall_viscosity=num.wall_viscosity,
         viscous_tolerance=num.viscous_tolerance,
         mirror_beta_max=num.wall_mirror_beta_max,
         period=period,

@@ -316,10 +316,21 @@ class Numerics(Strict):
     source_relaxation: Annotated[float, Field(ge=0, le=1)] = 0.01
     pressure_solver: Literal["cg", "amg"] = "cg"
     viscous: Literal["implicit", "explicit"] = "implicit"
+    viscous_operator: Literal["laplacian", "stress"] = Field(
+        default="laplacian",
+        description="laplacian: ⟨ν∇²u⟩ (eq 12); stress: ∇·(2νD) with the (∇u)ᵀ∇ν part "
+        "(docs/numerics.md, 'Stress-divergence viscous operator')",
+    )
     viscous_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
     wall_mirror_beta_max: NonNegative = 6.0
     pressure_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
     pressure_max_iterations: Annotated[int, Field(ge=1)] = 5000
+    wall_viscosity: Literal["constant", "fluid"] = Field(
+        default="constant",
+        description="fluid–wall pairs of the viscous term: constant — "
+        "material.wall_viscosity_m2_s (SPEC §2); fluid — the fluid particle's own "
+        "apparent viscosity (a no-slip wall at which the material yields)",
+    )
     clip_negative_pressure: bool = True
     collision_distance: Annotated[float, Field(ge=0, lt=1)] = 0.8
     collision_restitution: Annotated[float, Field(ge=0, le=1)] = 0.2

@@ -50,7 +50,11 @@ from nadare.operators.pressure import (
     conjugate_gradient,
 )
 from nadare.operators.solvers import PressureSolver, SolveResult
-from nadare.operators.viscous import implicit_velocity
+from nadare.operators.viscous import (
+    implicit_stress_velocity,
+    implicit_velocity,
+    stress_viscous_acceleration,
+)
 from nadare.physics.collision import Collision
 from nadare.state import Kind, Particles
 
@@ -70,7 +74,9 @@ class StepSettings:
 
     source_mode: "mixed" — RHS = (ρ/Δt)⟨∇·u*⟩ − γ (ρ/Δt²)(n* − n0)/n0
     (Tanaka & Masunaga 2010); "density" — RHS = −(ρ/Δt²)(n* − n0)/n0 (SPEC §4 step 3).
-    viscous: "implicit" or "explicit". period / box_lo: periodic axes (0 = not periodic).
+    viscous: "implicit" or "explicit". viscous_operator: "laplacian" — ⟨ν∇²u⟩ (eq 12);
+    "stress" — ⟨∇·(2νD)⟩, which keeps (∇u)ᵀ∇ν (operators/viscous.py, docs/numerics.md).
+    period / box_lo: periodic axes (0 = not periodic).
     projection: "standard" — the predictor has no pressure and the PPE gives p^{n+1};
     "incremental" — the predictor has the old pressure gradient and the PPE gives the
     increment p^{n+1} − pⁿ (Goda 1979; docs/numerics.md, "Incremental projection").
@@ -87,6 +93,8 @@ class StepSettings:
     reorder_every: int
     wall_surface: str = "excluded"
     viscous: str = "explicit"
+    viscous_operator: str = "laplacian"
+    wall_viscosity: str = "constant"
     viscous_tolerance: float = 1e-8
     viscous_max_iterations: int = 2000
     mirror_beta_max: float = 6.0
@@ -251,6 +259,20 @@ class SemiImplicitStep:
         self.steps_done += 1
         return info
 
+    @property
+    def wall_pair_viscosity(self) -> float:
+        """ν_wall (m²/s) of the fluid–wall pairs, or −1: each fluid particle's own ν
+        (``wall_viscosity = "fluid"``; see mps.pair_viscosity)."""
+        if self.settings.wall_viscosity == "fluid":
+            return -1.0
+        return self.rheology.wall_viscosity
+
+    @property
+    def viscous_stress_moment(self) -> float:
+        """κ (m²) of the stress-divergence operator, 0 with the Laplacian (for the
+        structure-force reaction, mps.structure_forces)."""
+        return self.ref.stress_moment if self.settings.viscous_operator == "stress" else 0.0
+
     def viscosity(self, particles: Particles, near: NeighborList, is_fluid) -> tuple:
         """Apparent kinematic viscosity per particle (m²/s) and the capped count;
         ``near``: the short-radius list (re_density)."""
@@ -271,7 +293,7 @@ class SemiImplicitStep:
         nu = np.empty(particles.n)
         capped = self.rheology.kinematic_viscosity(gamma, particles.pressure, is_fluid, nu)
         fluid = is_fluid.astype(bool)
-        self.max_viscosity = max(float(nu[fluid].max(initial=0.0)), self.rheology.wall_viscosity)
+        self.max_viscosity = max(float(nu[fluid].max(initial=0.0)), self.wall_pair_viscosity)
         return nu, capped
 
     def predict(
@@ -294,44 +316,39 @@ class SemiImplicitStep:
         beta_max = self.settings.mirror_beta_max
         self.last_viscosity = nu
         body = self.body_acceleration(particles, is_fluid)
+        stress = self.settings.viscous_operator == "stress"
+        args = (nu, self.wall_pair_viscosity, depth, wall_dist, beta_max)
         if self.settings.viscous == "implicit":
             clock.lap("operators")
-            u_star, viscous_iterations = implicit_velocity(
-                particles.position,
-                particles.velocity,
-                nb,
-                is_fluid,
-                nu,
-                self.rheology.wall_viscosity,
-                depth,
-                wall_dist,
-                beta_max,
-                self.ref,
-                dt,
-                body,
-                self._viscous_solve,
-            )
+            common = (particles.position, particles.velocity, nb, is_fluid, *args, self.ref, dt)
+            if stress:
+                u_star, viscous_iterations = implicit_stress_velocity(
+                    *common,
+                    body,
+                    self.settings.viscous_tolerance,
+                    self.settings.viscous_max_iterations,
+                )
+            else:
+                u_star, viscous_iterations = implicit_velocity(*common, body, self._viscous_solve)
             info.viscous_iterations += viscous_iterations
             clock.lap("viscous_solve")
         else:
             accel = np.empty_like(particles.velocity)
-            viscous_acceleration(
-                particles.position,
-                particles.velocity,
-                nb.offset,
-                nb.index,
-                nb.period,
-                is_fluid,
-                nu,
-                self.rheology.wall_viscosity,
-                depth,
-                wall_dist,
-                beta_max,
-                self.ref.re_laplacian,
-                self.ref.n0_laplacian,
-                self.ref.lambda_laplacian,
-                accel,
-            )
+            common = (particles.position, particles.velocity, nb.offset, nb.index, nb.period)
+            if stress:
+                stress_viscous_acceleration(
+                    *common, is_fluid, *args, self.ref.re_laplacian, self.ref.stress_moment, accel
+                )
+            else:
+                viscous_acceleration(
+                    *common,
+                    is_fluid,
+                    *args,
+                    self.ref.re_laplacian,
+                    self.ref.n0_laplacian,
+                    self.ref.lambda_laplacian,
+                    accel,
+                )
             accel += body
             u_star = particles.velocity + dt * accel
         u_star[~fluid] = 0.0
@@ -469,6 +486,8 @@ class SemiImplicitStep:
                 ref.re_density,
             )
             dirichlet[unknown_mask] = 0.0
+            if s.clip_negative_pressure:
+                np.maximum(dirichlet, 0.0, out=dirichlet)
         # The known part of the pressure: pⁿ (incremental projection) less the Dirichlet
         # values, whose Laplacian moves to the right-hand side.
         known = None if old_pressure is None else old_pressure
