@@ -15,13 +15,17 @@ t = END_TIME_S = 1.0 s (≈ 10 √(H0/g)); the creep rate ds'/dt is fitted over 
 
 Plates: ``no-slip`` — wall_viscosity_m2_s = (η + m τ_y)/ρ, the material's own unyielded
 (γ̇ → 0) viscosity, with the no-slip mirror walls; ``slip`` — wall_viscosity_m2_s = η/ρ
-(the plastic viscosity only: no yield stress at the plate, which then barely holds).
+(the plastic viscosity only: no yield stress at the plate, which then barely holds);
+``yielding`` — the stress-divergence viscous operator with the wall pairs at each fluid
+particle's own apparent viscosity (``viscous_operator = "stress"``, ``wall_viscosity =
+"fluid"``: a no-slip plate at which the material yields; docs/numerics.md).
 
 Writes slump_curve.png (s' against τ', the Pashias curve) and slump_history.png (s'(t))
 next to this file and prints a markdown table.
 
     python docs/validation/slump.py [--work /tmp/nadare-slump | --from DIR]
         [--divisions 10 15] [--taus 0.05 0.1 ...] [--slip-taus 0.1 0.2 0.3]
+        [--yielding-taus 0.1 0.2 0.3] [--yielding-divisions 10]
 """
 
 from __future__ import annotations
@@ -63,6 +67,11 @@ def pashias(tau):
     return 1.0 - 2.0 * tau * (1.0 - np.log(2.0 * tau))
 
 
+PLATE_LABELS = {"yielding": "stress operator, yielding plate"}
+#: numerics lines added for a plate (docs/numerics.md, "Viscous operator and wall pairs")
+PLATE_NUMERICS = {"yielding": 'viscous_operator = "stress"\nwall_viscosity = "fluid"\n'}
+
+
 def tank_size(tau: float, plate: str) -> float:
     """Side of the square tank (m): ≥ 4 l0 of floor beyond the pile at every run made."""
     if plate == "slip":
@@ -101,7 +110,7 @@ height_m = {H0!r}
 [numerics]
 spacing_m = {l0!r}
 end_time_s = {END_TIME_S!r}
-{NUMERICS}
+{NUMERICS}{PLATE_NUMERICS.get(plate, "")}
 [output]
 snapshot_interval_s = {SNAPSHOT_S!r}
 checkpoint_interval_s = {END_TIME_S!r}
@@ -196,7 +205,14 @@ def table(results: list[dict]) -> str:
     return head + "\n".join(rows)
 
 
-MARKERS = {("no-slip", 10): "o", ("no-slip", 15): "s", ("no-slip", 20): "D", ("slip", 10): "^"}
+MARKERS = {
+    ("no-slip", 10): "o",
+    ("no-slip", 15): "s",
+    ("no-slip", 20): "D",
+    ("slip", 10): "^",
+    ("yielding", 10): "x",
+    ("yielding", 15): "+",
+}
 
 
 def plot_curve(results: list[dict], path: Path) -> None:
@@ -215,7 +231,7 @@ def plot_curve(results: list[dict], path: Path) -> None:
                 [r["s"] for r in sel],
                 marker,
                 mfc="none" if plate == "slip" else None,
-                label=f"nadare, l0 = H0/{n}, {plate} plate, t = {END_TIME_S:g} s",
+                label=f"nadare, l0 = H0/{n}, {PLATE_LABELS.get(plate, plate + ' plate')}",
             )
     ax.set_xlabel("τ' = τ_y / (ρ g H0)")
     ax.set_ylabel("s' = (H0 − H) / H0")
@@ -223,7 +239,10 @@ def plot_curve(results: list[dict], path: Path) -> None:
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)
-    ax.set_title("Bingham slump, H0 = D = 0.1 m, η = 1 Pa s, m = 100 s", fontsize=10)
+    ax.set_title(
+        f"Bingham slump at t = {END_TIME_S:g} s, H0 = D = 0.1 m, η = 1 Pa s, m = 100 s",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -256,18 +275,21 @@ def main() -> None:
     parser.add_argument("--divisions", type=int, nargs="*", default=[10, 15])
     parser.add_argument("--taus", type=float, nargs="+", default=list(TAUS))
     parser.add_argument("--slip-taus", type=float, nargs="*", default=[0.1, 0.2, 0.3])
+    parser.add_argument("--yielding-taus", type=float, nargs="*", default=[])
+    parser.add_argument("--yielding-divisions", type=int, nargs="*", default=[10])
     parser.add_argument("--max-minutes", type=float, default=15.0)
     args = parser.parse_args()
     work = args.reuse or args.work
     cases = [(t, n, "no-slip") for n in args.divisions for t in args.taus]
     cases += [(t, 10, "slip") for t in args.slip_taus]
+    cases += [(t, n, "yielding") for n in args.yielding_divisions for t in args.yielding_taus]
     if args.reuse is None:
         for tau, n, plate in cases:
             run(work / case_name(tau, n, plate), tau, n, plate, args.max_minutes)
     # every finished run in the folder, so runs made by separate invocations are plotted too
     results = []
     for out in sorted(work.glob("n*-*-tau*")):
-        m = re.fullmatch(r"n(\d+)-(no-slip|slip)-tau([0-9.]+)", out.name)
+        m = re.fullmatch(r"n(\d+)-(no-slip|slip|yielding)-tau([0-9.]+)", out.name)
         if m and out.is_dir():
             r = measure(out, float(m[3]), int(m[1]), m[2])
             if r is not None:
