@@ -86,7 +86,8 @@ def _too_far(measured: float, tau: float) -> pytest.MarkDecorator:
         strict=True,
         raises=AssertionError,
         reason=f"measured s' = {measured:.3f} at l0 = H0/10, t = 1 s, against Pashias "
-        f"{pashias(tau):.3f}: the wide, thin pile is held by the plate (docs/validation.md)",
+        f"{pashias(tau):.3f}: the wide, thin pile stops short; the stress operator with a "
+        "yielding plate reaches it but fails τ' = 0.2 (docs/validation.md)",
     )
 
 
