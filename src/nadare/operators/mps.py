@@ -33,6 +33,22 @@ def _delta(position, i, j, k, period):
 
 
 @njit(cache=True, inline="always")
+def _pair_direction(position, i, j, period, e):
+    """Writes e_ij = (r_j − r_i)/|r_j − r_i| (minimum image) into ``e``; returns |r_ij|."""
+    dim = position.shape[1]
+    r2 = 0.0
+    for k in range(dim):
+        d = _wrap(position[j, k] - position[i, k], period[k])
+        e[k] = d
+        r2 += d * d
+    r = np.sqrt(r2)
+    if r > 0.0:
+        for k in range(dim):
+            e[k] /= r
+    return r
+
+
+@njit(cache=True, inline="always")
 def _distance(position, i, j, period):
     r2 = 0.0
     for k in range(position.shape[1]):
@@ -327,6 +343,7 @@ def structure_forces(
     for i in prange(n):
         if not is_fluid[i]:
             continue
+        e = np.empty(dim)
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
             s = structure[j]
@@ -342,12 +359,12 @@ def structure_forces(
                 w = cv * weight(r, re_laplacian)
                 w *= pair_viscosity(nu, i, j, is_fluid, nu_wall, depth, wall_dist, beta_max)
                 if stress:
+                    _pair_direction(position, i, j, period, e)
                     proj = 0.0
                     for k in range(dim):
-                        proj += velocity[i, k] * _delta(position, i, j, k, period) / r
+                        proj += velocity[i, k] * e[k]
                     for k in range(dim):
-                        e = _delta(position, i, j, k, period) / r
-                        part[i, s, 1, k] += density * volume * w * proj * e
+                        part[i, s, 1, k] += density * volume * w * proj * e[k]
                 else:
                     for k in range(dim):
                         part[i, s, 1, k] += density * volume * w * velocity[i, k]

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from nadare.operators.kernel import weight
-from nadare.operators.mps import _distance, _wrap, pair_viscosity
+from nadare.operators.mps import _distance, _inverse_moment, _pair_direction, pair_viscosity
 
 
 @njit(parallel=True, cache=True)
@@ -139,48 +139,7 @@ def implicit_velocity(
 # deviatoric and the transpose parts carry the same viscosity). Each pair acts along
 # e_ij, so the implicit system couples the velocity components through the d×d blocks
 # ν_ij w_ij e_ij e_ijᵀ; it stays symmetric positive definite and is solved by a
-# block-Jacobi CG. docs/numerics.md, "Stress-divergence viscous operator".
-
-
-@njit(cache=True, inline="always")
-def _pair_direction(position, i, j, period, e):
-    """Writes e_ij = (r_j − r_i)/|r_j − r_i| (minimum image) into ``e``; returns |r_ij|."""
-    dim = position.shape[1]
-    r2 = 0.0
-    for k in range(dim):
-        d = _wrap(position[j, k] - position[i, k], period[k])
-        e[k] = d
-        r2 += d * d
-    r = np.sqrt(r2)
-    if r > 0.0:
-        for k in range(dim):
-            e[k] /= r
-    return r
-
-
-@njit(cache=True, inline="always")
-def _invert_block(a, out):
-    """Inverse of a symmetric 2×2 or 3×3 matrix ``a`` into ``out`` (cofactors)."""
-    if a.shape[0] == 2:
-        det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-        out[0, 0] = a[1, 1] / det
-        out[1, 1] = a[0, 0] / det
-        out[0, 1] = -a[0, 1] / det
-        out[1, 0] = -a[1, 0] / det
-        return
-    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-    out[0, 0] = c00 / det
-    out[1, 0] = c01 / det
-    out[2, 0] = c02 / det
-    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) / det
-    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) / det
-    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) / det
-    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) / det
-    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) / det
-    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / det
+# block-Jacobi CG. docs/numerics.md, "Viscous operator and wall pairs".
 
 
 @njit(parallel=True, cache=True)
@@ -280,7 +239,7 @@ def assemble_stress_viscous(
                     block[i, k, m] += v * direction[a, k] * direction[a, m]
             if is_fluid[j]:
                 coeff[a] = v
-        _invert_block(block[i], block_inv[i])
+        _inverse_moment(block[i], dim, block_inv[i])  # I + PSD: never singular
 
 
 @njit(parallel=True, cache=True)

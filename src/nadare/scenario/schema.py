@@ -319,7 +319,7 @@ class Numerics(Strict):
     viscous_operator: Literal["laplacian", "stress"] = Field(
         default="laplacian",
         description="laplacian: ⟨ν∇²u⟩ (eq 12); stress: ∇·(2νD) with the (∇u)ᵀ∇ν part "
-        "(docs/numerics.md, 'Stress-divergence viscous operator')",
+        "(docs/numerics.md, 'Viscous operator and wall pairs')",
     )
     viscous_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
     wall_mirror_beta_max: NonNegative = 6.0

@@ -79,7 +79,7 @@ class StepSettings:
     period / box_lo: periodic axes (0 = not periodic).
     projection: "standard" — the predictor has no pressure and the PPE gives p^{n+1};
     "incremental" — the predictor has the old pressure gradient and the PPE gives the
-    increment p^{n+1} − pⁿ (Goda 1979; docs/numerics.md, "Incremental projection").
+    increment p^{n+1} − pⁿ (Goda 1979; docs/numerics.md, "Viscoplastic material at rest", 1.).
     """
 
     density: float
@@ -490,7 +490,7 @@ class SemiImplicitStep:
                 np.maximum(dirichlet, 0.0, out=dirichlet)
         # The known part of the pressure: pⁿ (incremental projection) less the Dirichlet
         # values, whose Laplacian moves to the right-hand side.
-        known = None if old_pressure is None else old_pressure
+        known = old_pressure
         if dirichlet is not None:
             known = -dirichlet if known is None else known - dirichlet
         if known is not None:
