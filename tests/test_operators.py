@@ -12,7 +12,13 @@ from nadare.operators.mps import (
     viscous_acceleration,
 )
 from nadare.operators.neighbors import build_neighbor_list, sub_list
-from nadare.operators.pressure import applied_laplacian, assemble_poisson
+from nadare.operators.pressure import (
+    applied_laplacian,
+    assemble_poisson,
+    conjugate_gradient,
+    conjugate_gradient_columns,
+)
+from nadare.operators.viscous import implicit_velocity
 
 
 def test_neighbor_list_matches_brute_force(lattice):
@@ -232,3 +238,55 @@ def test_applied_laplacian_and_dirichlet_values(lattice):
         rows, weights=coeff.astype(float) * values[nb.index] * unknown[rows], minlength=n
     )
     np.testing.assert_allclose(src, expected, rtol=1e-12)
+
+
+def test_column_cg_solves_the_implicit_viscous_step_like_one_component_at_a_time(lattice):
+    """The d velocity components of (I − Δt⟨ν∇²⟩) u* = u + Δt g solved together
+    (pressure.conjugate_gradient_columns) satisfy the equation with walls present, and
+    agree with the scalar CG run on each component alone."""
+    dim, _, pts, ref, nb, _ = lattice
+    n = pts.shape[0]
+    fluid = (pts[:, dim - 1] > 0.25).astype(np.uint8)  # the lowest layers are walls
+    rng = np.random.default_rng(4)
+    nu = 10.0 ** rng.uniform(-3, 1, n)
+    u = rng.normal(size=pts.shape)
+    u[fluid == 0] = 0.0
+    dt, tol = 1e-3, 1e-12
+    body = np.zeros(dim)
+    body[-1] = -9.81
+    depth = np.where(fluid == 0, 0.3 - pts[:, dim - 1], 0.0)
+    wall_dist = np.where(fluid == 1, pts[:, dim - 1] - 0.25, np.inf)
+    counts = []
+
+    def columns(coeff, diag, b, x):
+        unknown = (diag > 0).astype(np.uint8)
+        it, rel = conjugate_gradient_columns(
+            nb.offset, nb.index, coeff, diag, unknown, b, x, tol, 5000
+        )
+        assert np.all(rel <= tol)
+        scalar = x.copy()
+        for k in range(dim):
+            xk = np.ascontiguousarray(u[:, k])
+            bk = np.ascontiguousarray(b[:, k])
+            it_k, _ = conjugate_gradient(
+                nb.offset, nb.index, coeff, diag, unknown, bk, xk, tol, 5000
+            )
+            assert it_k == it[k]  # the same recurrence, column by column
+            scalar[:, k] = xk
+        np.testing.assert_allclose(x, scalar, rtol=0, atol=1e-10 * np.abs(x).max())
+        counts.append(int(it.sum()))
+        return counts[-1]
+
+    u_star, iterations = implicit_velocity(
+        pts, u, nb, fluid, nu, 0.5, depth, wall_dist, 6.0, ref, dt, body, columns
+    )
+    assert iterations == counts[0] > 0
+    accel = np.empty_like(pts)
+    viscous_acceleration(
+        pts, u_star, nb.offset, nb.index, nb.period, fluid, nu, 0.5, depth, wall_dist, 6.0,
+        ref.re_laplacian, ref.n0_laplacian, ref.lambda_laplacian, accel,
+    )  # fmt: skip
+    f = fluid == 1
+    residual = u_star[f] - dt * accel[f] - (u[f] + dt * body)
+    assert np.abs(residual).max() < 1e-8 * np.abs(u[f]).max()
+    np.testing.assert_array_equal(u_star[~f], 0.0)

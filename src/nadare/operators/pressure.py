@@ -255,6 +255,180 @@ def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter)
     return it, rel
 
 
+@njit(parallel=True, cache=True)
+def _matvec_columns(ptr, col, val, diag, x, out, dots):
+    """out = A x for each of the k ≤ 3 columns of x (m, k) on the compact system, in one
+    pass over the matrix; dots[c] = x[:, c]·out[:, c]. Scalar accumulators per column
+    (k is at most the dimension), so the row sums stay in registers."""
+    m, k = x.shape
+    d0 = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    for r in prange(m):
+        g = diag[r]
+        s0 = g * x[r, 0]
+        s1 = g * x[r, 1] if k > 1 else 0.0
+        s2 = g * x[r, 2] if k > 2 else 0.0
+        for a in range(ptr[r], ptr[r + 1]):
+            v = val[a]
+            j = col[a]
+            s0 -= v * x[j, 0]
+            if k > 1:
+                s1 -= v * x[j, 1]
+                if k > 2:
+                    s2 -= v * x[j, 2]
+        out[r, 0] = s0
+        d0 += x[r, 0] * s0
+        if k > 1:
+            out[r, 1] = s1
+            d1 += x[r, 1] * s1
+        if k > 2:
+            out[r, 2] = s2
+            d2 += x[r, 2] * s2
+    dots[0] = d0
+    if k > 1:
+        dots[1] = d1
+    if k > 2:
+        dots[2] = d2
+
+
+@njit(parallel=True, cache=True)
+def conjugate_gradient_columns(offset, index, coeff, diag, unknown, b, x, tol, max_iter):
+    """``conjugate_gradient`` for k ≤ 3 right-hand sides of one matrix at once: b, x (n, k).
+
+    The same Jacobi-CG recurrence per column (its own α, β, and stop at ‖r‖ ≤ tol ‖b‖),
+    but the system is compacted once and each iteration reads the matrix once for all
+    columns, so k solves cost little more than one in memory traffic (the implicit
+    viscous step's d velocity components share their matrix). A column that has
+    converged is frozen while the others go on. Returns (iterations per column,
+    relative residual per column).
+    """
+    k = b.shape[1]
+    if k < 1 or k > 3:
+        raise ValueError("conjugate_gradient_columns takes 1 to 3 columns")
+    rows, ptr, col, val, dl = _compact(offset, index, coeff, diag, unknown)
+    m = rows.shape[0]
+    xl = np.empty((m, k))
+    res = np.empty((m, k))
+    z = np.empty((m, k))
+    q = np.empty((m, k))
+    inv = np.empty(m)
+    bnorm = np.zeros(k)
+    for r in range(m):
+        i = rows[r]
+        inv[r] = 1.0 / dl[r]
+        for c in range(k):
+            xl[r, c] = x[i, c]
+            bnorm[c] += b[i, c] * b[i, c]
+    x[:, :] = 0.0
+    bnorm = np.sqrt(bnorm)
+    iterations = np.zeros(k, dtype=np.int64)
+    rel = np.zeros(k)
+    dots = np.empty(k)
+    _matvec_columns(ptr, col, val, dl, xl, q, dots)
+    rr = np.zeros(k)
+    rz = np.zeros(k)
+    for r in range(m):
+        i = rows[r]
+        for c in range(k):
+            res[r, c] = b[i, c] - q[r, c]
+            z[r, c] = res[r, c] * inv[r]
+            rr[c] += res[r, c] * res[r, c]
+            rz[c] += res[r, c] * z[r, c]
+    p = z.copy()
+    active = np.zeros(k, dtype=np.bool_)
+    for c in range(k):
+        if bnorm[c] > 0.0:
+            rel[c] = np.sqrt(rr[c]) / bnorm[c]
+            active[c] = rel[c] > tol
+        else:
+            for r in range(m):
+                xl[r, c] = 0.0
+    it = 0
+    alpha = np.zeros(k)
+    beta = np.zeros(k)
+    while active.any() and it < max_iter:
+        _matvec_columns(ptr, col, val, dl, p, q, dots)
+        for c in range(k):
+            alpha[c] = rz[c] / dots[c] if active[c] else 0.0
+        rr_new, rz_new = _step_residual_columns(xl, res, p, q, inv, z, alpha)
+        it += 1
+        for c in range(k):
+            if not active[c]:
+                continue
+            iterations[c] = it
+            rel[c] = np.sqrt(rr_new[c]) / bnorm[c]
+            if rel[c] <= tol:
+                active[c] = False
+                beta[c] = 0.0
+            else:
+                beta[c] = rz_new[c] / rz[c]
+                rz[c] = rz_new[c]
+        if active.any():
+            _update_direction_columns(p, z, beta, active)
+    for r in range(m):
+        for c in range(k):
+            x[rows[r], c] = xl[r, c]
+    return iterations, rel
+
+
+@njit(cache=True, inline="always")
+def _residual_entry(x, r, p, q, inv, z, i, c, alpha):
+    """x += α p, r −= α q, z = M⁻¹ r at entry (i, c); returns its (r², r z)."""
+    x[i, c] += alpha * p[i, c]
+    r[i, c] -= alpha * q[i, c]
+    z[i, c] = r[i, c] * inv[i]
+    return r[i, c] * r[i, c], r[i, c] * z[i, c]
+
+
+@njit(parallel=True, cache=True)
+def _step_residual_columns(x, r, p, q, inv, z, alpha):
+    """Per column (k ≤ 3): x += α p, r −= α q, z = M⁻¹ r (α = 0 leaves a column as it
+    is); returns (r·r, r·z) per column, in one pass."""
+    m, k = x.shape
+    a0 = alpha[0]
+    a1 = alpha[1] if k > 1 else 0.0
+    a2 = alpha[2] if k > 2 else 0.0
+    rr0 = 0.0
+    rr1 = 0.0
+    rr2 = 0.0
+    rz0 = 0.0
+    rz1 = 0.0
+    rz2 = 0.0
+    for i in prange(m):
+        dr, dz = _residual_entry(x, r, p, q, inv, z, i, 0, a0)
+        rr0 += dr
+        rz0 += dz
+        if k > 1:
+            dr, dz = _residual_entry(x, r, p, q, inv, z, i, 1, a1)
+            rr1 += dr
+            rz1 += dz
+        if k > 2:
+            dr, dz = _residual_entry(x, r, p, q, inv, z, i, 2, a2)
+            rr2 += dr
+            rz2 += dz
+    rr = np.empty(k)
+    rz = np.empty(k)
+    rr[0] = rr0
+    rz[0] = rz0
+    if k > 1:
+        rr[1] = rr1
+        rz[1] = rz1
+    if k > 2:
+        rr[2] = rr2
+        rz[2] = rz2
+    return rr, rz
+
+
+@njit(parallel=True, cache=True)
+def _update_direction_columns(p, z, beta, active):
+    m, k = p.shape
+    for i in prange(m):
+        for c in range(k):
+            if active[c]:
+                p[i, c] = z[i, c] + beta[c] * p[i, c]
+
+
 @dataclass
 class PoissonSystem:
     """The assembled pressure equation of one step (arrays share the neighbour list's CSR)."""

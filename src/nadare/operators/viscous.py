@@ -1,4 +1,4 @@
-"""Implicit viscous term: (I − Δt ⟨ν∇²⟩) u* = u + Δt g, one solve per velocity component.
+"""Implicit viscous term: (I − Δt ⟨ν∇²⟩) u* = u + Δt g, the same matrix for every component.
 
 With the Laplacian model (eq 12) and pair viscosities ν_ij (harmonic mean between fluid
 particles, ν_wall between fluid and wall), row i of the system is
@@ -8,9 +8,10 @@ particles, ν_wall between fluid and wall), row i of the system is
 
 symmetric positive definite (ν_ij = ν_ji). Walls are at rest and no-slip: a wall
 particle enters with the mirror velocity −β u_i (Morris et al. 1997), which only adds
-Δt c ν_wall w (1 + β) to the diagonal. It is solved with the pressure equation's
-matrix-free CG on the
-same neighbour list, so Δt follows the Courant number, not the viscosity.
+Δt c ν_wall w (1 + β) to the diagonal. The d components are solved together with the
+pressure equation's Jacobi-CG run on d columns at once (pressure.conjugate_gradient_columns:
+one pass over the neighbour list per iteration for all components), so Δt follows the
+Courant number, not the viscosity.
 """
 
 from __future__ import annotations
@@ -83,12 +84,13 @@ def implicit_velocity(
     body,
     solve,
 ) -> tuple[np.ndarray, int]:
-    """u* (n, d) from the implicit viscous step; ``solve(coeff, diag, b, x)`` → iterations.
+    """u* (n, d) from the implicit viscous step; ``solve(coeff, diag, b, x)`` → iterations
+    solves the d components together (b, x: (n, d); x the warm start, here uⁿ).
 
     ``body``: the acceleration besides viscosity (m/s²), (d,) for gravity alone or (n, d)
     per particle (gravity minus the old pressure gradient of the incremental projection).
 
-    Returns (u*, total CG iterations over the components).
+    Returns (u*, CG iterations summed over the components).
     """
     coeff = np.empty(neighbors.index.shape[0], dtype=np.float32)
     diag = np.empty(position.shape[0])
@@ -111,14 +113,9 @@ def implicit_velocity(
         diag,
     )
     fluid = is_fluid.astype(bool)
-    u_star = np.zeros_like(velocity)
-    iterations = 0
-    body = np.broadcast_to(body, velocity.shape)
-    for k in range(velocity.shape[1]):
-        b = np.where(fluid, velocity[:, k] + dt * body[:, k], 0.0)
-        x = np.ascontiguousarray(velocity[:, k])
-        iterations += solve(coeff, diag, b, x)
-        u_star[:, k] = x
+    b = np.where(fluid[:, None], velocity + dt * body, 0.0)
+    u_star = np.array(velocity, dtype=np.float64, order="C")
+    iterations = solve(coeff, diag, b, u_star)
     return u_star, iterations
 
 

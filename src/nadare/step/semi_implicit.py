@@ -47,7 +47,7 @@ from nadare.operators.pressure import (
     applied_laplacian,
     assemble_poisson,
     classify_unknowns,
-    conjugate_gradient,
+    conjugate_gradient_columns,
 )
 from nadare.operators.solvers import PressureSolver, SolveResult
 from nadare.operators.viscous import (
@@ -394,8 +394,10 @@ class SemiImplicitStep:
         return predicted
 
     def _viscous_solve(self, coeff, diag, b, x) -> int:
+        """The d components of the implicit viscous step in one multi-column CG (b, x:
+        (n, d)); returns the iterations summed over the components."""
         nb = self.neighbors
-        it, _ = conjugate_gradient(
+        iterations, _ = conjugate_gradient_columns(
             nb.offset,
             nb.index,
             coeff,
@@ -406,7 +408,7 @@ class SemiImplicitStep:
             self.settings.viscous_tolerance,
             self.settings.viscous_max_iterations,
         )
-        return int(it)
+        return int(iterations.sum())
 
     def assemble(
         self, r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt, old_pressure=None
