@@ -240,47 +240,111 @@ def assemble_stress_viscous(
 
 
 @njit(parallel=True, cache=True)
-def _stress_matvec(offset, index, coeff, direction, block, active, x, y):
-    """y = A x for the stress system; returns x·y (one parallel pass)."""
-    n, dim = x.shape
-    total = 0.0
-    for i in prange(n):
-        for k in range(dim):
-            y[i, k] = 0.0
-        if not active[i]:
-            continue
-        for k in range(dim):
-            acc = 0.0
-            for m in range(dim):
-                acc += block[i, k, m] * x[i, m]
-            y[i, k] = acc
+def _compact_stress(offset, index, coeff, direction, active):
+    """The stress system restricted to its active rows, as a CSR matrix of local indices
+    that keeps only the entries with a coefficient (fluid neighbours within re): returns
+    (rows, ptr, col, val, dirs), rows (m,) the global index of each local row."""
+    n = active.shape[0]
+    local = np.full(n, -1, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        if active[i]:
+            local[i] = m
+            m += 1
+    rows = np.empty(m, dtype=np.int64)
+    for i in range(n):
+        if local[i] >= 0:
+            rows[local[i]] = i
+    ptr = np.zeros(m + 1, dtype=np.int64)
+    for r in prange(m):
+        i = rows[r]
+        c = 0
         for a in range(offset[i], offset[i + 1]):
-            v = coeff[a]
-            if v == 0.0:
-                continue
-            j = index[a]
-            proj = 0.0
-            for k in range(dim):
-                proj += direction[a, k] * x[j, k]
-            for k in range(dim):
-                y[i, k] -= v * proj * direction[a, k]
-        for k in range(dim):
-            total += x[i, k] * y[i, k]
+            if coeff[a] != 0.0 and local[index[a]] >= 0:
+                c += 1
+        ptr[r + 1] = c
+    for r in range(m):
+        ptr[r + 1] += ptr[r]
+    dim = direction.shape[1]
+    col = np.empty(ptr[m], dtype=np.int32)
+    val = np.empty(ptr[m])
+    dirs = np.empty((ptr[m], dim), dtype=direction.dtype)
+    for r in prange(m):
+        i = rows[r]
+        w = ptr[r]
+        for a in range(offset[i], offset[i + 1]):
+            c = local[index[a]]
+            if coeff[a] != 0.0 and c >= 0:
+                col[w] = c
+                val[w] = coeff[a]
+                for k in range(dim):
+                    dirs[w, k] = direction[a, k]
+                w += 1
+    return rows, ptr, col, val, dirs
+
+
+@njit(parallel=True, cache=True)
+def _stress_matvec(ptr, col, val, dirs, block, x, y):
+    """y = A x for the compact stress system (d ≤ 3, row sums in registers); returns
+    x·y (one parallel pass)."""
+    m, dim = x.shape
+    total = 0.0
+    for r in prange(m):
+        x0 = x[r, 0]
+        x1 = x[r, 1] if dim > 1 else 0.0
+        x2 = x[r, 2] if dim > 2 else 0.0
+        y0 = block[r, 0, 0] * x0
+        y1 = 0.0
+        y2 = 0.0
+        if dim > 1:
+            y0 += block[r, 0, 1] * x1
+            y1 = block[r, 1, 0] * x0 + block[r, 1, 1] * x1
+        if dim > 2:
+            y0 += block[r, 0, 2] * x2
+            y1 += block[r, 1, 2] * x2
+            y2 = block[r, 2, 0] * x0 + block[r, 2, 1] * x1 + block[r, 2, 2] * x2
+        for a in range(ptr[r], ptr[r + 1]):
+            j = col[a]
+            e0 = dirs[a, 0]
+            if dim == 3:
+                e1 = dirs[a, 1]
+                e2 = dirs[a, 2]
+                f = val[a] * (e0 * x[j, 0] + e1 * x[j, 1] + e2 * x[j, 2])
+                y0 -= f * e0
+                y1 -= f * e1
+                y2 -= f * e2
+            elif dim == 2:
+                e1 = dirs[a, 1]
+                f = val[a] * (e0 * x[j, 0] + e1 * x[j, 1])
+                y0 -= f * e0
+                y1 -= f * e1
+            else:
+                y0 -= val[a] * e0 * x[j, 0] * e0
+        y[r, 0] = y0
+        total += x0 * y0
+        if dim > 1:
+            y[r, 1] = y1
+            total += x1 * y1
+        if dim > 2:
+            y[r, 2] = y2
+            total += x2 * y2
     return total
 
 
 @njit(parallel=True, cache=True)
-def _block_precondition(block_inv, active, r, z):
-    """z = D⁻¹ r (block Jacobi); returns (r·r, r·z)."""
-    n, dim = r.shape
+def _step_block_residual(x, r, p, q, block_inv, z, alpha):
+    """x += αp, r −= αq, z = D⁻¹ r (block Jacobi); returns (r·r, r·z) (one pass)."""
+    m, dim = x.shape
     rr = 0.0
     rz = 0.0
-    for i in prange(n):
+    for i in prange(m):
+        for k in range(dim):
+            x[i, k] += alpha * p[i, k]
+            r[i, k] -= alpha * q[i, k]
         for k in range(dim):
             acc = 0.0
-            if active[i]:
-                for m in range(dim):
-                    acc += block_inv[i, k, m] * r[i, m]
+            for c in range(dim):
+                acc += block_inv[i, k, c] * r[i, c]
             z[i, k] = acc
             rr += r[i, k] * r[i, k]
             rz += r[i, k] * acc
@@ -288,60 +352,64 @@ def _block_precondition(block_inv, active, r, z):
 
 
 @njit(parallel=True, cache=True)
-def _axpy_pair(x, p, r, q, alpha):
-    """x += αp, r −= αq."""
-    n, dim = x.shape
-    for i in prange(n):
-        for k in range(dim):
-            x[i, k] += alpha * p[i, k]
-            r[i, k] -= alpha * q[i, k]
-
-
-@njit(parallel=True, cache=True)
 def _new_direction(p, z, beta):
-    n, dim = p.shape
-    for i in prange(n):
+    m, dim = p.shape
+    for i in prange(m):
         for k in range(dim):
             p[i, k] = z[i, k] + beta * p[i, k]
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def block_conjugate_gradient(
     offset, index, coeff, direction, block, block_inv, active, b, x, tol, max_iter
 ):
     """Block-Jacobi preconditioned CG for the stress system; ``x`` (n, d) is the warm
     start and result (rows that are not ``active`` are 0). Stops when ‖r‖ ≤ tol ‖b‖.
-    Returns (iterations, relative residual)."""
+    The system is first compacted to its active rows and its fluid entries
+    (_compact_stress); three parallel passes per iteration. Returns (iterations,
+    relative residual)."""
     n, dim = x.shape
+    rows, ptr, col, val, dirs = _compact_stress(offset, index, coeff, direction, active)
+    m = rows.shape[0]
+    xl = np.empty((m, dim))
+    bl = np.empty((m, dim))
+    blk = np.empty((m, dim, dim))
+    inv = np.empty((m, dim, dim))
     bb = 0.0
-    for i in range(n):
+    for r in range(m):
+        i = rows[r]
         for k in range(dim):
-            if not active[i]:
-                x[i, k] = 0.0
-                b[i, k] = 0.0
+            xl[r, k] = x[i, k]
+            bl[r, k] = b[i, k]
             bb += b[i, k] * b[i, k]
+            for c in range(dim):
+                blk[r, k, c] = block[i, k, c]
+                inv[r, k, c] = block_inv[i, k, c]
+    x[:, :] = 0.0
     if bb == 0.0:
         return 0, 0.0
     bnorm = np.sqrt(bb)
-    q = np.empty_like(x)
-    _stress_matvec(offset, index, coeff, direction, block, active, x, q)
-    r = b - q
-    z = np.empty_like(x)
-    rr, rz = _block_precondition(block_inv, active, r, z)
+    q = np.empty((m, dim))
+    _stress_matvec(ptr, col, val, dirs, blk, xl, q)
+    res = bl - q
+    z = np.empty((m, dim))
+    rr, rz = _step_block_residual(xl, res, xl, q, inv, z, 0.0)
     p = z.copy()
     rel = np.sqrt(rr) / bnorm
     it = 0
     while rel > tol and it < max_iter:
-        pq = _stress_matvec(offset, index, coeff, direction, block, active, p, q)
+        pq = _stress_matvec(ptr, col, val, dirs, blk, p, q)
         alpha = rz / pq
-        _axpy_pair(x, p, r, q, alpha)
-        rr, rz_new = _block_precondition(block_inv, active, r, z)
+        rr, rz_new = _step_block_residual(xl, res, p, q, inv, z, alpha)
         it += 1
         rel = np.sqrt(rr) / bnorm
         if rel <= tol:
             break
         _new_direction(p, z, rz_new / rz)
         rz = rz_new
+    for r in range(m):
+        for k in range(dim):
+            x[rows[r], k] = xl[r, k]
     return it, rel
 
 
