@@ -170,7 +170,9 @@ def _top_surface(lattice):
 
 def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
     """s_nn/ρ = 2ν(D_nn − tr D/d) at the free surface, with the renormalised gradient
-    exact for linear fields there (where the plain gradient model is one-sided)."""
+    exact for linear fields there (where the plain gradient model is one-sided); with
+    ``bulk`` = 1 + 2/d it is the normal stress of the stress-divergence operator's own
+    stress 2νD + ν(∇·u)I, i.e. 2ν D_nn + ν tr D."""
     dim, l0, pts, ref, nb, interior = lattice
     grad = np.zeros((dim, dim))
     grad[-1, -1] = 0.3  # stretching normal to the top surface
@@ -183,7 +185,7 @@ def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
     nu = np.full(pts.shape[0], 2.0)
     near = sub_list(nb, pts, ref.re_density)
 
-    def normal_stress(velocity):
+    def normal_stress(velocity, bulk=0.0):
         return surface_normal_stress(
             pts,
             velocity,
@@ -194,6 +196,7 @@ def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
             surface.astype(np.uint8),
             nu,
             ref.re_density,
+            bulk,
         )
 
     out = normal_stress(u)
@@ -202,6 +205,8 @@ def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
     assert np.all(out[~surface] == 0.0)
     # thinning normal to the surface pulls (negative; the step clips it with the pressure)
     np.testing.assert_allclose(normal_stress(-u)[surface], -expected, rtol=1e-9)
+    full = normal_stress(u, bulk=1.0 + 2.0 / dim)
+    np.testing.assert_allclose(full[surface], 2.0 * (2.0 * 0.3 + np.trace(grad)), rtol=1e-9)
 
 
 def test_applied_laplacian_and_dirichlet_values(lattice):

@@ -406,10 +406,18 @@ def _inverse_moment(m, dim, out):
 
 
 @njit(parallel=True, cache=True)
-def surface_normal_stress(position, velocity, offset, index, period, is_fluid, surface, nu, re):
-    """Normal viscous stress per unit density s_nn/ρ = 2ν'(D_nn − tr D/d) (m²/s²) at the
-    free-surface fluid particles (0 elsewhere); negative in a thinning surface layer (the
-    step clips it at 0 with ``clip_negative_pressure``).
+def surface_normal_stress(
+    position, velocity, offset, index, period, is_fluid, surface, nu, re, bulk
+):
+    """Normal viscous stress per unit density s_nn/ρ = ν'(2(D_nn − tr D/d) + bulk tr D)
+    (m²/s²) at the free-surface fluid particles (0 elsewhere); negative in a thinning
+    surface layer (the step clips it at 0 with ``clip_negative_pressure``).
+
+    ``bulk`` = 0: the deviatoric stress 2ν'D'_nn of the physical condition below (with the
+    Laplacian viscous operator). ``bulk`` = 1 + 2/d: 2ν'D_nn + ν' tr D, the normal stress
+    of the stress-divergence operator's own stress 2ν'D + ν'(∇·u)I (its pair form carries
+    the grad-div part ∇(ν'∇·u); viscous.py), so that the surface is free of the stress
+    that operator actually applies (docs/numerics.md, "Viscous operator and wall pairs").
 
     The dynamic condition of a viscous free surface is σ·n = 0 with σ = −p I + 2η'D', so
     p = 2η' D'_nn there (D' the deviatoric strain rate): a viscoplastic column whose side is
@@ -465,5 +473,5 @@ def surface_normal_stress(position, velocity, offset, index, period, is_fluid, s
             for q in range(dim):
                 dnn += s[p] * grad[p, q] * s[q]
         dnn = dnn / (norm * norm) - trace / dim
-        out[i] = 2.0 * nu[i] * dnn
+        out[i] = nu[i] * (2.0 * dnn + bulk * trace)
     return out

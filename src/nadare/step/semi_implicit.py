@@ -486,6 +486,8 @@ class SemiImplicitStep:
                 surface,
                 self.last_viscosity,
                 ref.re_density,
+                # the stress operator's own bulk part ν'(∇·u)I (mps.surface_normal_stress)
+                (1.0 + 2.0 / ref.dim) if s.viscous_operator == "stress" else 0.0,
             )
             dirichlet[unknown_mask] = 0.0
             if s.clip_negative_pressure:
