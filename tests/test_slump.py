@@ -8,12 +8,14 @@ Eng. JSCE 53, 1063–1068, validated their MPS Bingham model of snow with this t
 
 Setup (docs/validation.md, "Bingham slump test"): height = diameter = 0.1 m, Bingham
 material with φ = 0, c = τ_y, ρ = 1000 kg/m³, η = 1 Pa·s, m = 100 s (the default), on a
-no-slip plate whose wall viscosity is the material's own unyielded value (η + m τ_y)/ρ;
-l0 = H0/10 (800 fluid particles), one thread, t = 1 s (≈ 10 √(H0/g)). Numerics for a
-viscoplastic column at rest (NUMERICS below; docs/numerics.md): incremental projection with
-up to three pressure–viscosity sweeps per step, the viscous free-surface pressure, the shear
-rate of the predicted velocity, Δt ≤ 0.5 ms. H: the highest centre of the fluid particles
-within 1.5 l0 of the axis, plus l0/2 (H = H0 at t = 0). About 90 s per case on one thread.
+no-slip plate at which the material yields (its wall pairs at each particle's own apparent
+viscosity); l0 = H0/10 (800 fluid particles), one thread, t = 1 s (≈ 10 √(H0/g)).
+Numerics for a viscoplastic column (NUMERICS below; docs/numerics.md): the stress-divergence
+viscous operator ⟨∇·(2η'D)⟩, incremental projection with up to three pressure–viscosity
+sweeps per step, the viscous free-surface pressure (the operator's own normal stress), the
+shear rate of the predicted velocity, Δt ≤ 0.25 ms. H: the highest centre of the fluid
+particles within 1.5 l0 of the axis, plus l0/2 (H = H0 at t = 0). About 2 min per case on
+one thread.
 """
 
 from __future__ import annotations
@@ -33,12 +35,15 @@ L0 = H0 / N
 SIZE = 0.3  # tank side (m); the pile stays ≥ 5 l0 from the side walls
 END_TIME_S = 1.0
 TOLERANCE = 0.06
-#: docs/numerics.md, "Viscoplastic material at rest" (and docs/validation/slump.py)
+#: docs/numerics.md, "Viscoplastic material at rest" and "Viscous operator and wall pairs"
+#: (and the "yielding" plate of docs/validation/slump.py)
 NUMERICS = """projection = "incremental"
 coupling_iterations = 3
 surface_pressure = "viscous"
 shear_rate_velocity = "predicted"
-max_dt_s = 0.0005
+viscous_operator = "stress"
+wall_viscosity = "fluid"
+max_dt_s = 0.00025
 """
 
 
@@ -58,7 +63,7 @@ plastic_viscosity_pa_s = {ETA!r}
 cohesion_pa = {tau_y!r}
 friction_angle_deg = 0.0
 regularisation_s = {M!r}
-wall_viscosity_m2_s = {(ETA + M * tau_y) / RHO!r}
+wall_viscosity_m2_s = {(ETA + M * tau_y) / RHO!r}  # not used by the wall pairs with "fluid"
 
 [domain]
 kind = "tank"
@@ -81,27 +86,18 @@ figures = false
 """
 
 
-def _too_far(measured: float, tau: float) -> pytest.MarkDecorator:
-    return pytest.mark.xfail(
-        strict=True,
-        raises=AssertionError,
-        reason=f"measured s' = {measured:.3f} at l0 = H0/10, t = 1 s, against Pashias "
-        f"{pashias(tau):.3f}: the wide, thin pile stops short; the stress operator with a "
-        "yielding plate reaches it but fails τ' = 0.2 (docs/validation.md)",
-    )
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "tau",
     [
-        pytest.param(0.1, marks=_too_far(0.405, 0.1)),
-        0.2,  # 0.273 against 0.233
-        0.3,  # 0.143 against 0.094
+        0.1,  # 0.433 against 0.478 (docs/validation.md, fourth study)
+        0.2,  # 0.259 against 0.233
+        0.3,  # 0.048 against 0.094
     ],
 )
 def test_slump_against_pashias(tmp_path, tau):
-    """|s' − s'_Pashias| ≤ 0.06 for a cylinder of height = diameter on a no-slip plate."""
+    """|s' − s'_Pashias| ≤ 0.06 for a cylinder of height = diameter on a no-slip plate at
+    which the material yields."""
     path = tmp_path / "slump.toml"
     path.write_text(scenario(tau))
     out = runner.run(path, tmp_path / "out", threads=1, quiet=True, progress=False)

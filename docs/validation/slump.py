@@ -18,7 +18,8 @@ Plates: ``no-slip`` — wall_viscosity_m2_s = (η + m τ_y)/ρ, the material's o
 (the plastic viscosity only: no yield stress at the plate, which then barely holds);
 ``yielding`` — the stress-divergence viscous operator with the wall pairs at each fluid
 particle's own apparent viscosity (``viscous_operator = "stress"``, ``wall_viscosity =
-"fluid"``: a no-slip plate at which the material yields; docs/numerics.md).
+"fluid"``: a no-slip plate at which the material yields; docs/numerics.md), with
+Δt ≤ 0.25 ms: the configuration of tests/test_slump.py. The other plates run at 0.5 ms.
 
 Writes slump_curve.png (s' against τ', the Pashias curve) and slump_history.png (s'(t))
 next to this file and prints a markdown table.
@@ -50,13 +51,15 @@ ETA, M = 1.0, 100.0  # plastic viscosity (Pa s), regularisation (s, the default)
 END_TIME_S, SNAPSHOT_S, CREEP_FROM_S = 1.0, 0.05, 0.6
 #: The numerics of a viscoplastic column at rest (docs/numerics.md, "Viscoplastic material
 #: at rest"): incremental projection with three pressure–viscosity sweeps per step, the
-#: viscous free-surface pressure, the shear rate of the predicted velocity, Δt ≤ 0.5 ms.
+#: viscous free-surface pressure, the shear rate of the predicted velocity (Δt below).
 NUMERICS = """projection = "incremental"
 coupling_iterations = 3
 surface_pressure = "viscous"
 shear_rate_velocity = "predicted"
-max_dt_s = 0.0005
 """
+#: Δt cap (s) per plate: 0.5 ms, and 0.25 ms for the yielding plate (tests/test_slump.py;
+#: its results change with Δt down to 0.125 ms, docs/validation.md, fourth study)
+MAX_DT_S = {"yielding": 0.00025}
 TAUS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45)
 HERE = Path(__file__).resolve().parent
 
@@ -110,7 +113,8 @@ height_m = {H0!r}
 [numerics]
 spacing_m = {l0!r}
 end_time_s = {END_TIME_S!r}
-{NUMERICS}{PLATE_NUMERICS.get(plate, "")}
+{NUMERICS}{PLATE_NUMERICS.get(plate, "")}max_dt_s = {MAX_DT_S.get(plate, 0.0005)!r}
+
 [output]
 snapshot_interval_s = {SNAPSHOT_S!r}
 checkpoint_interval_s = {END_TIME_S!r}
