@@ -26,7 +26,7 @@ next to this file and prints a markdown table.
 
     python docs/validation/slump.py [--work /tmp/nadare-slump | --from DIR]
         [--divisions 10 15] [--taus 0.05 0.1 ...] [--slip-taus 0.1 0.2 0.3]
-        [--yielding-taus 0.1 0.2 0.3] [--yielding-divisions 10]
+        [--yielding-taus 0.1 0.2 0.3] [--yielding-divisions 10] [--yielding-dt-ms 0.25]
 """
 
 from __future__ import annotations
@@ -281,8 +281,15 @@ def main() -> None:
     parser.add_argument("--slip-taus", type=float, nargs="*", default=[0.1, 0.2, 0.3])
     parser.add_argument("--yielding-taus", type=float, nargs="*", default=[])
     parser.add_argument("--yielding-divisions", type=int, nargs="*", default=[10])
+    parser.add_argument(
+        "--yielding-dt-ms",
+        type=float,
+        default=1e3 * MAX_DT_S["yielding"],
+        help="Δt cap of the yielding plate (ms); keep one --work folder per value",
+    )
     parser.add_argument("--max-minutes", type=float, default=15.0)
     args = parser.parse_args()
+    MAX_DT_S["yielding"] = 1e-3 * args.yielding_dt_ms
     work = args.reuse or args.work
     cases = [(t, n, "no-slip") for n in args.divisions for t in args.taus]
     cases += [(t, 10, "slip") for t in args.slip_taus]
