@@ -128,7 +128,8 @@ def _compact(offset, index, coeff, diag, unknown):
 
     Entries with a zero coefficient or a column that is not an unknown are dropped, so
     the CG iterations touch only what the product needs. Returns (rows, ptr, col, val,
-    diag_local): rows (m,) global index of each local row.
+    diag_local, source): rows (m,) global index of each local row, source the entry of
+    the neighbour list each compact entry came from (for per-entry data besides ``coeff``).
     """
     n = unknown.shape[0]
     local = np.full(n, -1, dtype=np.int64)
@@ -153,6 +154,7 @@ def _compact(offset, index, coeff, diag, unknown):
         ptr[r + 1] += ptr[r]
     col = np.empty(ptr[m], dtype=np.int32)
     val = np.empty(ptr[m], dtype=coeff.dtype)
+    source = np.empty(ptr[m], dtype=np.int64)
     dl = np.empty(m)
     for r in prange(m):
         i = rows[r]
@@ -162,9 +164,10 @@ def _compact(offset, index, coeff, diag, unknown):
             if coeff[a] != 0.0 and c >= 0:
                 col[w] = c
                 val[w] = coeff[a]
+                source[w] = a
                 w += 1
         dl[r] = diag[i]
-    return rows, ptr, col, val, dl
+    return rows, ptr, col, val, dl, source
 
 
 @njit(parallel=True, cache=True)
@@ -210,7 +213,7 @@ def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter)
     ‖r‖ ≤ tol ‖b‖. Three parallel passes per iteration (fused reductions).
     Returns (iterations, relative residual).
     """
-    rows, ptr, col, val, dl = _compact(offset, index, coeff, diag, unknown)
+    rows, ptr, col, val, dl, _ = _compact(offset, index, coeff, diag, unknown)
     m = rows.shape[0]
     xl = np.empty(m)
     bl = np.empty(m)
@@ -306,7 +309,7 @@ def conjugate_gradient_columns(offset, index, coeff, diag, unknown, b, x, tol, m
     k = b.shape[1]
     if k < 1 or k > 3:
         raise ValueError("conjugate_gradient_columns takes 1 to 3 columns")
-    rows, ptr, col, val, dl = _compact(offset, index, coeff, diag, unknown)
+    rows, ptr, col, val, dl, _ = _compact(offset, index, coeff, diag, unknown)
     m = rows.shape[0]
     xl = np.empty((m, k))
     res = np.empty((m, k))

@@ -21,6 +21,7 @@ from numba import njit, prange
 
 from nadare.operators.kernel import weight
 from nadare.operators.mps import _distance, _inverse_moment, _pair_direction, pair_viscosity
+from nadare.operators.pressure import _compact
 
 
 @njit(parallel=True, cache=True)
@@ -112,11 +113,16 @@ def implicit_velocity(
         coeff,
         diag,
     )
-    fluid = is_fluid.astype(bool)
-    b = np.where(fluid[:, None], velocity + dt * body, 0.0)
-    u_star = np.array(velocity, dtype=np.float64, order="C")
+    b, u_star = _right_hand_side(velocity, is_fluid, body, dt)
     iterations = solve(coeff, diag, b, u_star)
     return u_star, iterations
+
+
+def _right_hand_side(velocity, is_fluid, body, dt) -> tuple[np.ndarray, np.ndarray]:
+    """b = u + Δt body at fluid particles (0 elsewhere) and the warm start x = uⁿ, both
+    (n, d) float64 C-contiguous, of the implicit viscous step."""
+    b = np.where(is_fluid.astype(bool)[:, None], velocity + dt * body, 0.0)
+    return b, np.array(velocity, dtype=np.float64, order="C")
 
 
 # -- stress-divergence form: ∇·(2ν D) for variable viscosity -------------------------------
@@ -240,50 +246,6 @@ def assemble_stress_viscous(
 
 
 @njit(parallel=True, cache=True)
-def _compact_stress(offset, index, coeff, direction, active):
-    """The stress system restricted to its active rows, as a CSR matrix of local indices
-    that keeps only the entries with a coefficient (fluid neighbours within re): returns
-    (rows, ptr, col, val, dirs), rows (m,) the global index of each local row."""
-    n = active.shape[0]
-    local = np.full(n, -1, dtype=np.int64)
-    m = 0
-    for i in range(n):
-        if active[i]:
-            local[i] = m
-            m += 1
-    rows = np.empty(m, dtype=np.int64)
-    for i in range(n):
-        if local[i] >= 0:
-            rows[local[i]] = i
-    ptr = np.zeros(m + 1, dtype=np.int64)
-    for r in prange(m):
-        i = rows[r]
-        c = 0
-        for a in range(offset[i], offset[i + 1]):
-            if coeff[a] != 0.0 and local[index[a]] >= 0:
-                c += 1
-        ptr[r + 1] = c
-    for r in range(m):
-        ptr[r + 1] += ptr[r]
-    dim = direction.shape[1]
-    col = np.empty(ptr[m], dtype=np.int32)
-    val = np.empty(ptr[m])
-    dirs = np.empty((ptr[m], dim), dtype=direction.dtype)
-    for r in prange(m):
-        i = rows[r]
-        w = ptr[r]
-        for a in range(offset[i], offset[i + 1]):
-            c = local[index[a]]
-            if coeff[a] != 0.0 and c >= 0:
-                col[w] = c
-                val[w] = coeff[a]
-                for k in range(dim):
-                    dirs[w, k] = direction[a, k]
-                w += 1
-    return rows, ptr, col, val, dirs
-
-
-@njit(parallel=True, cache=True)
 def _stress_matvec(ptr, col, val, dirs, block, x, y):
     """y = A x for the compact stress system (d ≤ 3, row sums in registers); returns
     x·y (one parallel pass)."""
@@ -365,26 +327,18 @@ def block_conjugate_gradient(
 ):
     """Block-Jacobi preconditioned CG for the stress system; ``x`` (n, d) is the warm
     start and result (rows that are not ``active`` are 0). Stops when ‖r‖ ≤ tol ‖b‖.
-    The system is first compacted to its active rows and its fluid entries
-    (_compact_stress); three parallel passes per iteration. Returns (iterations,
-    relative residual)."""
+    The system is first compacted to its active rows and their fluid entries (the
+    pressure equation's _compact, every active row kept); three parallel passes per
+    iteration. Returns (iterations, relative residual)."""
     n, dim = x.shape
-    rows, ptr, col, val, dirs = _compact_stress(offset, index, coeff, direction, active)
+    rows, ptr, col, val, _, source = _compact(offset, index, coeff, np.ones(n), active)
+    dirs = direction[source]
+    xl = x[rows]
+    bl = b[rows]
+    blk = block[rows]
+    inv = block_inv[rows]
+    bb = np.sum(bl * bl)
     m = rows.shape[0]
-    xl = np.empty((m, dim))
-    bl = np.empty((m, dim))
-    blk = np.empty((m, dim, dim))
-    inv = np.empty((m, dim, dim))
-    bb = 0.0
-    for r in range(m):
-        i = rows[r]
-        for k in range(dim):
-            xl[r, k] = x[i, k]
-            bl[r, k] = b[i, k]
-            bb += b[i, k] * b[i, k]
-            for c in range(dim):
-                blk[r, k, c] = block[i, k, c]
-                inv[r, k, c] = block_inv[i, k, c]
     x[:, :] = 0.0
     if bb == 0.0:
         return 0, 0.0
@@ -460,10 +414,7 @@ def implicit_stress_velocity(
         block,
         block_inv,
     )
-    fluid = is_fluid.astype(bool)
-    body = np.broadcast_to(body, velocity.shape)
-    b = np.where(fluid[:, None], velocity + dt * body, 0.0)
-    x = np.ascontiguousarray(velocity, dtype=np.float64).copy()
+    b, x = _right_hand_side(velocity, is_fluid, body, dt)
     iterations, _ = block_conjugate_gradient(
         neighbors.offset,
         neighbors.index,
