@@ -8,6 +8,7 @@ from nadare.operators.mps import (
     pressure_gradient,
     shear_rate,
     surface_normal_stress,
+    surface_strain_rate,
     velocity_divergence,
     viscous_acceleration,
 )
@@ -185,8 +186,8 @@ def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
     nu = np.full(pts.shape[0], 2.0)
     near = sub_list(nb, pts, ref.re_density)
 
-    def normal_stress(velocity, bulk=0.0):
-        return surface_normal_stress(
+    def rates(velocity):
+        return surface_strain_rate(
             pts,
             velocity,
             near.offset,
@@ -194,19 +195,27 @@ def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
             near.period,
             fluid,
             surface.astype(np.uint8),
-            nu,
             ref.re_density,
-            bulk,
         )
 
+    def normal_stress(velocity, bulk=0.0, bulk_nu=None):
+        return surface_normal_stress(*rates(velocity), nu, bulk, bulk_nu)
+
+    deviatoric, trace = rates(u)
+    np.testing.assert_allclose(trace[surface], np.trace(grad), rtol=1e-9)
+    assert np.all(deviatoric[~surface] == 0.0) and np.all(trace[~surface] == 0.0)
     out = normal_stress(u)
     expected = 2.0 * 2.0 * (0.3 - np.trace(grad) / dim)
     np.testing.assert_allclose(out[surface], expected, rtol=1e-9)
     assert np.all(out[~surface] == 0.0)
     # thinning normal to the surface pulls (negative; the step clips it with the pressure)
     np.testing.assert_allclose(normal_stress(-u)[surface], -expected, rtol=1e-9)
-    full = normal_stress(u, bulk=1.0 + 2.0 / dim)
+    bulk = 1.0 + 2.0 / dim
+    full = normal_stress(u, bulk=bulk)
     np.testing.assert_allclose(full[surface], 2.0 * (2.0 * 0.3 + np.trace(grad)), rtol=1e-9)
+    # a separate bulk viscosity scales the trace part only
+    half = normal_stress(u, bulk=bulk, bulk_nu=nu / 2)
+    np.testing.assert_allclose(full - half, bulk * (nu / 2) * trace, atol=1e-12)
 
 
 def test_applied_laplacian_and_dirichlet_values(lattice):
@@ -295,3 +304,37 @@ def test_column_cg_solves_the_implicit_viscous_step_like_one_component_at_a_time
     residual = u_star[f] - dt * accel[f] - (u[f] + dt * body)
     assert np.abs(residual).max() < 1e-8 * np.abs(u[f]).max()
     np.testing.assert_array_equal(u_star[~f], 0.0)
+
+
+def test_viscous_surface_bulk_part_is_bounded_by_the_yield_stress(lattice):
+    """With the stress operator the bulk part ν'(∇·u) of the viscous surface pressure uses
+    ν_b = min(ν', ν'(|∇·u|)): on an unyielded particle (ν' ≈ (η + mτ_y)/ρ) an isotropic
+    expansion ∇·u = 0.9/s gives at most the Bingham stress τ_y(1 − e^{−m|∇·u|}) + η|∇·u|
+    (eq 6) times 1 + 2/d, not ν'∇·u."""
+    import math
+
+    from nadare.physics.rheology import Bingham
+    from nadare.step.semi_implicit import SemiImplicitStep, StepSettings
+
+    dim, l0, pts, ref, nb, interior = lattice
+    rate = 0.9
+    u = pts * (rate / dim)  # ∇u = (rate/d) I: D' = 0, tr D = rate
+    surface = _top_surface(lattice).astype(np.uint8)
+    fluid = np.ones(pts.shape[0], np.uint8)
+    tau_y, eta, m, rho = 50.0, 10.0, 100.0, 1000.0
+    model = Bingham(rho, eta, tau_y, 0.0, m, 0.0)
+    settings = StepSettings(
+        rho, np.zeros(dim), 0.97, 0.9, "mixed", 0.01, 0.0, True, 0,
+        viscous_operator="stress", surface_pressure="viscous",
+    )  # fmt: skip
+    step = SemiImplicitStep(ref, settings, model, None, None)
+    step.near = sub_list(nb, pts, ref.re_density)
+    step.last_viscosity = np.full(pts.shape[0], (eta + m * tau_y) / rho)  # unyielded
+    value = rho * step.surface_value(pts, u, fluid, surface, np.zeros(pts.shape[0]))
+    bulk = 1.0 + 2.0 / dim
+    bingham = tau_y * (1.0 - math.exp(-m * rate)) + eta * rate
+    on = surface.astype(bool)
+    np.testing.assert_allclose(value[on], bulk * bingham, rtol=1e-9)
+    assert np.all(value[~on] == 0.0)
+    unbounded = bulk * (eta + m * tau_y) * rate
+    assert value[on].max() < unbounded / 50

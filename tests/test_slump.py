@@ -12,7 +12,8 @@ no-slip plate at which the material yields (its wall pairs at each particle's ow
 viscosity); l0 = H0/10 (800 fluid particles), one thread, t = 1 s (≈ 10 √(H0/g)).
 Numerics for a viscoplastic column (NUMERICS below; docs/numerics.md): the stress-divergence
 viscous operator ⟨∇·(2η'D)⟩, incremental projection with up to three pressure–viscosity
-sweeps per step, the viscous free-surface pressure (the operator's own normal stress), the
+sweeps per step, the viscous free-surface pressure (the operator's own normal stress, its
+bulk part bounded by the yield stress), the
 shear rate of the predicted velocity, Δt ≤ 0.25 ms. H: the highest centre of the fluid
 particles within 1.5 l0 of the axis, plus l0/2 (H = H0 at t = 0). About 2 min per case on
 one thread.
@@ -90,8 +91,8 @@ figures = false
 @pytest.mark.parametrize(
     "tau",
     [
-        0.1,  # 0.433 against 0.478 (docs/validation.md, fourth study)
-        0.2,  # 0.259 against 0.233
+        0.1,  # 0.453 against 0.478 (docs/validation.md, fifth study)
+        0.2,  # 0.243 against 0.233
         0.3,  # 0.048 against 0.094
     ],
 )

@@ -406,23 +406,11 @@ def _inverse_moment(m, dim, out):
 
 
 @njit(parallel=True, cache=True)
-def surface_normal_stress(
-    position, velocity, offset, index, period, is_fluid, surface, nu, re, bulk
-):
-    """Normal viscous stress per unit density s_nn/ρ = ν'(2(D_nn − tr D/d) + bulk tr D)
-    (m²/s²) at the free-surface fluid particles (0 elsewhere); negative in a thinning
-    surface layer (the step clips it at 0 with ``clip_negative_pressure``).
+def surface_strain_rate(position, velocity, offset, index, period, is_fluid, surface, re):
+    """Deviatoric normal strain rate D'_nn = D_nn − tr D/d and the trace tr D = ∇·u (1/s)
+    at the free-surface fluid particles (0 elsewhere): the inputs of the viscous surface
+    pressure (``surface_normal_stress``).
 
-    ``bulk`` = 0: the deviatoric stress 2ν'D'_nn of the physical condition below (with the
-    Laplacian viscous operator). ``bulk`` = 1 + 2/d: 2ν'D_nn + ν' tr D, the normal stress
-    of the stress-divergence operator's own stress 2ν'D + ν'(∇·u)I (its pair form carries
-    the grad-div part ∇(ν'∇·u); viscous.py), so that the surface is free of the stress
-    that operator actually applies (docs/numerics.md, "Viscous operator and wall pairs").
-
-    The dynamic condition of a viscous free surface is σ·n = 0 with σ = −p I + 2η'D', so
-    p = 2η' D'_nn there (D' the deviatoric strain rate): a viscoplastic column whose side is
-    loaded by its weight carries a positive mean stress up to the surface, which the
-    inviscid condition p = 0 discards (docs/numerics.md, "Free-surface pressure").
     ∇u is the renormalised (first-order consistent) MPS gradient,
     (Σ_j w/r² Δu ⊗ r_ij)(Σ_j w/r² r_ij ⊗ r_ij)⁻¹ (Randles & Libersky 1996), exact for linear
     fields at the surface too, where the plain gradient model of eq 11 is one-sided and
@@ -430,7 +418,8 @@ def surface_normal_stress(
     from the neighbours.
     """
     n, dim = position.shape
-    out = np.zeros(n)
+    dnn_out = np.zeros(n)
+    trace_out = np.zeros(n)
     for i in prange(n):
         if not (is_fluid[i] and surface[i]):
             continue
@@ -472,6 +461,36 @@ def surface_normal_stress(
             trace += grad[p, p]
             for q in range(dim):
                 dnn += s[p] * grad[p, q] * s[q]
-        dnn = dnn / (norm * norm) - trace / dim
-        out[i] = nu[i] * (2.0 * dnn + bulk * trace)
-    return out
+        dnn_out[i] = dnn / (norm * norm) - trace / dim
+        trace_out[i] = trace
+    return dnn_out, trace_out
+
+
+def surface_normal_stress(
+    deviatoric_rate: np.ndarray,
+    trace: np.ndarray,
+    nu: np.ndarray,
+    bulk: float,
+    bulk_nu: np.ndarray | None = None,
+) -> np.ndarray:
+    """Normal viscous stress per unit density s_nn/ρ = 2ν'D'_nn + bulk·ν_b tr D (m²/s²)
+    from ``surface_strain_rate``'s D'_nn and tr D (1/s); ν' = ``nu``, ν_b = ``bulk_nu``
+    (default ν'), both m²/s. Negative in a thinning surface layer (the step clips it at 0
+    with ``clip_negative_pressure``).
+
+    ``bulk`` = 0: the deviatoric stress 2ν'D'_nn of the physical condition below (with the
+    Laplacian viscous operator). ``bulk`` = 1 + 2/d: 2ν'D_nn + ν' tr D, the normal stress
+    of the stress-divergence operator's own stress 2ν'D + ν'(∇·u)I (its pair form carries
+    the grad-div part ∇(ν'∇·u); viscous.py), so that the surface is free of the stress
+    that operator actually applies (docs/numerics.md, "Viscous operator and wall pairs").
+    The step bounds the bulk part with ν_b = min(ν', ν'(|tr D|)) (docs/numerics.md,
+    "Free-surface pressure").
+
+    The dynamic condition of a viscous free surface is σ·n = 0 with σ = −p I + 2η'D', so
+    p = 2η' D'_nn there (D' the deviatoric strain rate): a viscoplastic column whose side is
+    loaded by its weight carries a positive mean stress up to the surface, which the
+    inviscid condition p = 0 discards (docs/numerics.md, "Free-surface pressure").
+    """
+    if bulk_nu is None:
+        bulk_nu = nu
+    return 2.0 * nu * deviatoric_rate + bulk * bulk_nu * trace

@@ -32,6 +32,7 @@ from nadare.operators.mps import (
     pressure_gradient,
     shear_rate,
     surface_normal_stress,
+    surface_strain_rate,
     velocity_divergence,
     viscous_acceleration,
     wall_distance,
@@ -229,7 +230,16 @@ class SemiImplicitStep:
             )
             clock.lap("operators")
             system, surface, active = self.assemble(
-                r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt, old_pressure
+                r_star,
+                u_star,
+                n_star,
+                count,
+                nb,
+                is_fluid,
+                in_pressure,
+                dt,
+                old_pressure,
+                particles.pressure,
             )
             clock.lap("ppe_assembly")
             result = self.solve_pressure(particles, system)
@@ -411,13 +421,25 @@ class SemiImplicitStep:
         return int(iterations.sum())
 
     def assemble(
-        self, r_star, u_star, n_star, count, nb, is_fluid, in_pressure, dt, old_pressure=None
+        self,
+        r_star,
+        u_star,
+        n_star,
+        count,
+        nb,
+        is_fluid,
+        in_pressure,
+        dt,
+        old_pressure=None,
+        yield_pressure=None,
     ):
         """Free surface, unknowns, coefficients and source term of the PPE (steps 2–3).
 
         ``old_pressure`` (incremental projection): pⁿ, whose Laplacian at r* is added to
         the source, so that p^{n+1} − pⁿ satisfies the standard equation (the Dirichlet
-        condition p^{n+1} = 0 at the free surface stays as it is).
+        condition p^{n+1} = 0 at the free surface stays as it is). ``yield_pressure``
+        (Pa): the pressure the step's ν' was computed with (for the bound on the viscous
+        surface value's bulk part, ``surface_value``).
         """
         ref, s = self.ref, self.settings
         unknown, surface = classify_unknowns(
@@ -475,19 +497,8 @@ class SemiImplicitStep:
         unknown_mask = unknown.astype(bool)
         dirichlet = None
         if s.surface_pressure == "viscous":
-            near = self.near
-            dirichlet = s.density * surface_normal_stress(
-                r_star,
-                u_star,
-                near.offset,
-                near.index,
-                near.period,
-                is_fluid,
-                surface,
-                self.last_viscosity,
-                ref.re_density,
-                # the stress operator's own bulk part ν'(∇·u)I (mps.surface_normal_stress)
-                (1.0 + 2.0 / ref.dim) if s.viscous_operator == "stress" else 0.0,
+            dirichlet = s.density * self.surface_value(
+                r_star, u_star, is_fluid, surface, yield_pressure
             )
             dirichlet[unknown_mask] = 0.0
             if s.clip_negative_pressure:
@@ -509,6 +520,39 @@ class SemiImplicitStep:
             rhs[unknown_mask] -= rhs[unknown_mask].mean()
         system = PoissonSystem(nb.offset, nb.index, coeff, diag, unknown, rhs, dirichlet)
         return system, surface, active
+
+    def surface_value(self, r_star, u_star, is_fluid, surface, yield_pressure) -> np.ndarray:
+        """The viscous free-surface pressure per unit density (m²/s²): the normal stress of
+        the stress the viscous operator applies (mps.surface_normal_stress), 0 off the
+        surface.
+
+        With the stress operator its bulk part ν'(∇·u) uses ν_b = min(ν', ν'(|∇·u|, p)), the
+        rheology's viscosity at the rate |∇·u|: the deviatoric part is bounded by the yield
+        stress through ν'(γ̇), but ν' tr D is not (an unyielded particle, ν' ≈ 10 m²/s, with
+        ∇·u* = 1/s gets 10 kPa), and at H0/15 that spike blew the slump test up; bounded,
+        the bulk stress is at most what the rheology gives a shear at that rate
+        (docs/numerics.md, "Free-surface pressure").
+        """
+        near = self.near
+        deviatoric, trace = surface_strain_rate(
+            r_star,
+            u_star,
+            near.offset,
+            near.index,
+            near.period,
+            is_fluid,
+            surface,
+            self.ref.re_density,
+        )
+        nu = self.last_viscosity
+        if self.settings.viscous_operator != "stress":
+            return surface_normal_stress(deviatoric, trace, nu, 0.0)
+        bulk_nu = nu
+        if self.rheology.needs_shear_rate and yield_pressure is not None:
+            bulk_nu = np.empty_like(nu)
+            self.rheology.kinematic_viscosity(np.abs(trace), yield_pressure, is_fluid, bulk_nu)
+            np.minimum(bulk_nu, nu, out=bulk_nu)
+        return surface_normal_stress(deviatoric, trace, nu, 1.0 + 2.0 / self.ref.dim, bulk_nu)
 
     def solve_pressure(self, particles: Particles, system: PoissonSystem) -> SolveResult:
         """Solve in place into ``particles.pressure`` (warm start: the previous pressure)."""
