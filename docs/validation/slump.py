@@ -36,6 +36,7 @@ import json
 import re
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import matplotlib
@@ -170,10 +171,12 @@ def measure(out: Path, tau: float, n: int, plate: str) -> dict | None:
     late = times >= CREEP_FROM_S - 1e-9
     creep = np.polyfit(times[late], slump[late], 1)[0] if late.sum() >= 2 else np.nan
     last = ts["t"] >= ts["t"][-1] - 0.1 - 1e-9
+    numerics = tomllib.loads((out / "scenario.toml").read_text()).get("numerics", {})
     return {
         "tau": tau,
         "n": n,
         "plate": plate,
+        "max_dt_ms": 1e3 * numerics.get("max_dt_s", 0.0),
         "status": info["status"],
         "t_end": float(times[-1]),
         "s": float(slump[-1]),
@@ -192,16 +195,18 @@ def measure(out: Path, tau: float, n: int, plate: str) -> dict | None:
 
 def table(results: list[dict]) -> str:
     head = (
-        "| l0 | plate | τ' | s' Pashias | s' at 1 s | s' − Pashias | s' at 0.6 s | creep ds'/dt"
+        "| l0 | plate | Δt ≤ (ms) | τ' | s' Pashias | s' at 1 s | s' − Pashias | s' at 0.6 s"
+        " | creep ds'/dt"
         " (1/s, 0.6–1 s) | max speed last 0.1 s (m/s) | pile radius (m) | fluid | total"
         " particles | steps | wall (s) |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     rows = []
     for r in results:
         ref = float(pashias(r["tau"]))
         rows.append(
-            f"| H0/{r['n']} | {r['plate']} | {r['tau']:g} | {ref:.3f} | {r['s']:.3f} |"
+            f"| H0/{r['n']} | {r['plate']} | {r['max_dt_ms']:g} | {r['tau']:g} | {ref:.3f} |"
+            f" {r['s']:.3f} |"
             f" {r['s'] - ref:+.3f} | {r['s_at_0.6']:.3f} | {r['creep_per_s']:.3f} |"
             f" {r['max_speed_last_0.1s']:.4f} | {r['radius_m']:.3f} | {r['fluid']} |"
             f" {r['total']} | {r['steps']} | {r['wall_s']:.0f} |"
@@ -235,7 +240,8 @@ def plot_curve(results: list[dict], path: Path) -> None:
                 [r["s"] for r in sel],
                 marker,
                 mfc="none" if plate == "slip" else None,
-                label=f"nadare, l0 = H0/{n}, {PLATE_LABELS.get(plate, plate + ' plate')}",
+                label=f"nadare, l0 = H0/{n}, {PLATE_LABELS.get(plate, plate + ' plate')},"
+                f" Δt ≤ {sel[0]['max_dt_ms']:g} ms",
             )
     ax.set_xlabel("τ' = τ_y / (ρ g H0)")
     ax.set_ylabel("s' = (H0 − H) / H0")
@@ -253,17 +259,23 @@ def plot_curve(results: list[dict], path: Path) -> None:
 
 
 def plot_history(results: list[dict], path: Path) -> None:
-    sel = [r for r in results if r["plate"] == "no-slip"]
+    """s'(t) per resolution, of the test's configuration (the yielding plate) where the
+    folder has it, else of the no-slip plate."""
+    plate = "yielding" if any(r["plate"] == "yielding" for r in results) else "no-slip"
+    sel = [r for r in results if r["plate"] == plate]
     ns = sorted({r["n"] for r in sel})
     fig, axes = plt.subplots(1, len(ns), figsize=(5.2 * len(ns), 4.2), squeeze=False)
     for ax, n in zip(axes[0], ns, strict=True):
-        for r in sorted((r for r in sel if r["n"] == n), key=lambda r: r["tau"]):
+        sel_n = sorted((r for r in sel if r["n"] == n), key=lambda r: r["tau"])
+        for r in sel_n:
             c = f"C{int(round(r['tau'] / 0.05)) % 10}"
             ax.plot(r["times"], r["slump"], "-", color=c, label=f"τ' = {r['tau']:g}")
             ax.axhline(float(pashias(r["tau"])), color=c, ls=":", lw=1)
         ax.set_xlabel("t (s)")
         ax.set_ylabel("s'")
-        ax.set_title(f"l0 = H0/{n}, no-slip plate (dotted: Pashias)", fontsize=10)
+        label = PLATE_LABELS.get(plate, plate + " plate")
+        dt = sel_n[0]["max_dt_ms"]
+        ax.set_title(f"l0 = H0/{n}, Δt ≤ {dt:g} ms, {label}\n(dotted: Pashias)", fontsize=9)
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, ncol=2)
