@@ -484,7 +484,7 @@ def surface_normal_stress(
     the grad-div part ∇(ν'∇·u); viscous.py), so that the surface is free of the stress
     that operator actually applies (docs/numerics.md, "Viscous operator and wall pairs").
     The step bounds the bulk part with ν_b = min(ν', ν'(|tr D|)) (docs/numerics.md,
-    "Free-surface pressure").
+    "Viscous operator and wall pairs").
 
     The dynamic condition of a viscous free surface is σ·n = 0 with σ = −p I + 2η'D', so
     p = 2η' D'_nn there (D' the deviatoric strain rate): a viscoplastic column whose side is

@@ -239,7 +239,7 @@ class SemiImplicitStep:
                 in_pressure,
                 dt,
                 old_pressure,
-                particles.pressure,
+                yield_pressure=particles.pressure,
             )
             clock.lap("ppe_assembly")
             result = self.solve_pressure(particles, system)
@@ -430,8 +430,9 @@ class SemiImplicitStep:
         is_fluid,
         in_pressure,
         dt,
-        old_pressure=None,
-        yield_pressure=None,
+        old_pressure,
+        *,
+        yield_pressure,
     ):
         """Free surface, unknowns, coefficients and source term of the PPE (steps 2–3).
 
@@ -531,7 +532,7 @@ class SemiImplicitStep:
         stress through ν'(γ̇), but ν' tr D is not (an unyielded particle, ν' ≈ 10 m²/s, with
         ∇·u* = 1/s gets 10 kPa), and at H0/15 that spike blew the slump test up; bounded,
         the bulk stress is at most what the rheology gives a shear at that rate
-        (docs/numerics.md, "Free-surface pressure").
+        (docs/numerics.md, "Viscous operator and wall pairs").
         """
         near = self.near
         deviatoric, trace = surface_strain_rate(
@@ -548,7 +549,7 @@ class SemiImplicitStep:
         if self.settings.viscous_operator != "stress":
             return surface_normal_stress(deviatoric, trace, nu, 0.0)
         bulk_nu = nu
-        if self.rheology.needs_shear_rate and yield_pressure is not None:
+        if self.rheology.needs_shear_rate:
             bulk_nu = np.empty_like(nu)
             self.rheology.kinematic_viscosity(np.abs(trace), yield_pressure, is_fluid, bulk_nu)
             np.minimum(bulk_nu, nu, out=bulk_nu)
