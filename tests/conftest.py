@@ -11,17 +11,14 @@ from nadare.geometry.lattice import lattice_points
 from nadare.operators.kernel import reference_values
 from nadare.operators.neighbors import build_neighbor_list
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
+VALIDATION_DATA = Path(__file__).resolve().parent / "data" / "validation"
 
 
 @pytest.fixture
 def validation_dir() -> Path:
-    """shared/validation beside the checkout (external reference data, not in the repo)."""
-    path = SHARED / "validation"
-    if not path.is_dir():
-        pytest.skip("shared/validation is not beside this checkout")
-    return path
+    """tests/data/validation: the published reference data (Martin & Moyce 1952 tables),
+    carried in the repository with its sources (see README.md there)."""
+    return VALIDATION_DATA
 
 
 @pytest.fixture(params=[2, 3])

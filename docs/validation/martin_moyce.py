@@ -46,7 +46,7 @@ A, G = MARTIN_MOYCE_A, 9.81
 DIVISIONS = {20: "-", 30: "--", 40: ":"}  # n in l0 = a/n -> line style
 SETTINGS = ("numerics.end_time_s=0.6", "output.snapshot_interval_s=0.01", "output.figures=false")
 HERE = Path(__file__).resolve().parent
-REF = HERE.parents[1].parent / "shared" / "validation"
+REF = HERE.parents[1] / "tests" / "data" / "validation"
 
 
 def run(out: Path, spacing: float, max_minutes: float) -> None:
