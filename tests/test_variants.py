@@ -101,3 +101,136 @@ def test_default_workers_keep_every_core_busy(monkeypatch):
     assert [default_workers(k) for k in (1, 2, 3, 5, 12)] == [1, 2, 3, 3, 3]
     monkeypatch.setattr("nadare.variants.os.cpu_count", lambda: None)
     assert default_workers(4) == 2
+
+
+LONG_VARIANTS = """
+[[variants]]
+name = "water"
+set = []
+
+[[variants]]
+name = "viscous"
+set = ["material.viscosity_m2_s=0.0001"]
+"""
+
+
+def long_comparison(tmp_path) -> Path:
+    """Two dam-break variants that run for a minute or more each: long enough to stop."""
+    text = builtin_text("dambreak-2d").replace("end_time_s = 0.2", "end_time_s = 3.0")
+    text = text.replace("[output]", "[output]\nfigures = false")
+    path = tmp_path / "long.toml"
+    path.write_text(text + LONG_VARIANTS)
+    return path
+
+
+def start_comparison(path: Path, out: Path):
+    """The comparison in its own process, once both variants are stepping; returns the
+    process and the worker pids (read from each variant's run.lock)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "nadare", "run", str(path), "--out", str(out), "--workers", "2"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 240
+    pids = {}
+    while len(pids) < 2 or not all(
+        (out / n / "timeseries.csv").exists() and table(out / n)["t"].size > 3 for n in pids
+    ):
+        assert proc.poll() is None and time.time() < deadline, proc.communicate()
+        for name in ("water", "viscous"):
+            try:
+                pids[name] = json.loads((out / name / "run.lock").read_text())["pid"]
+            except (OSError, ValueError, KeyError):
+                pass
+        time.sleep(0.1)
+    return proc, pids
+
+
+def gone(pid: int) -> bool:
+    import psutil
+
+    try:
+        return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
+def test_sigterm_to_a_comparison_stops_every_worker(tmp_path):
+    """SIGTERM to the comparison's process left its workers running as orphans."""
+    import signal
+
+    out = tmp_path / "out"
+    proc, pids = start_comparison(long_comparison(tmp_path), out)
+    assert proc.pid not in pids.values()  # the variants run in worker processes
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(120) == 143, proc.communicate()
+    for name, pid in pids.items():
+        assert gone(pid), f"worker {pid} of {name} still runs"
+        info = run_json(out / name)
+        assert info["status"] == "interrupted", info["reason"]
+        assert "SIGTERM" in info["reason"] and 0 < info["time_s"] < 3.0
+        assert (out / name / "checkpoint.h5").exists()
+    assert "interrupted" in json.loads((out / "variants.json").read_text())
+    assert (out / "report.md").exists()
+
+
+def test_workers_end_when_the_comparison_is_killed(tmp_path):
+    """kill -9 of the comparison's process: each worker notices that its parent has
+    gone, ends its run cleanly and exits."""
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    proc, pids = start_comparison(long_comparison(tmp_path), out)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    deadline = time.time() + 120
+    while not all(gone(p) for p in pids.values()):
+        assert time.time() < deadline, "workers outlived the comparison"
+        time.sleep(0.2)
+    for name in pids:
+        assert run_json(out / name)["status"] == "interrupted"
+
+
+def test_stopping_a_comparison_on_dask_stops_its_runs(tmp_path):
+    """The comparison's stop reaches variants running on a Dask cluster (an Event)."""
+    import threading
+
+    distributed = pytest.importorskip("distributed")
+    from nadare.interrupt import StopRequest
+    from nadare.variants import DaskExecutor
+
+    s = load_scenario(long_comparison(tmp_path))
+    stop = StopRequest()
+    out = tmp_path / "dask"
+
+    def stop_when_running() -> None:
+        import time
+
+        while not all((out / n / "timeseries.csv").exists() for n in ("water", "viscous")):
+            time.sleep(0.1)
+        time.sleep(1.0)
+        stop.set("interrupted by SIGTERM", 15)
+
+    watcher = threading.Thread(target=stop_when_running, daemon=True)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        watcher.start()
+        run_comparison(s, out, DaskExecutor(client), threads=1, stop=stop)
+        assert not client.processing() or not any(client.processing().values())
+    for name in ("water", "viscous"):
+        info = run_json(out / name)
+        assert info["status"] == "interrupted", info["reason"]
+        assert 0 < info["time_s"] < 3.0

@@ -41,6 +41,15 @@ def run(
     resume: Annotated[
         Path | None, typer.Option("--resume", help="continue the run in this results directory")
     ] = None,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            help="write into --out although it holds files nadare did not write (they are kept)"
+        ),
+    ] = False,
+    force: Annotated[
+        bool, typer.Option(help="with --resume: continue although scenario.toml was changed")
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar or log")] = False,
     scheduler: Annotated[
         str | None,
@@ -51,28 +60,57 @@ def run(
     ] = None,
 ) -> None:
     """Run a scenario and write its results directory; a scenario with variants runs each
-    into OUT/<variant>/ and writes the comparison report in OUT/."""
+    into OUT/<variant>/ and writes the comparison report in OUT/.
+
+    Exit status: 0 completed or stopped, 1 failed, 2 bad input or unusable --out,
+    130 / 143 interrupted by Ctrl-C / SIGTERM (resume with --resume)."""
     from nadare import runner
+    from nadare.interrupt import StopRequest, catch_signals
+    from nadare.io.results import ResultsError
     from nadare.scenario.load import load_scenario
 
-    name = scenario or DEFAULT_SCENARIO
+    if resume is not None and (scenario is not None or set_ or out is not None):
+        given = "a scenario" if scenario is not None else ("--set" if set_ else "--out")
+        _fail(
+            f"--resume {resume} continues the run with its own scenario.toml; {given} cannot "
+            "be given with it"
+        )
+    if force and resume is None:
+        _fail("--force goes with --resume")
+    stop = StopRequest()
     try:
-        if resume is not None:
-            path = runner.resume(resume, threads=threads, quiet=quiet)
-        else:
-            s = load_scenario(name, set_ or [])
-            if s.variants:
-                _compare(s, out, threads, scheduler, workers)
-                return
-            path = runner.run(s, out, None, threads, quiet=quiet)
-    except ScenarioError as exc:
+        with catch_signals(stop):
+            if resume is not None:
+                path = runner.resume(resume, threads=threads, quiet=quiet, force=force, stop=stop)
+            else:
+                s = load_scenario(scenario or DEFAULT_SCENARIO, set_ or [])
+                if s.variants:
+                    _compare(s, out, threads, scheduler, workers, overwrite, stop)
+                    return
+                path = runner.run(
+                    s, out, None, threads, quiet=quiet, overwrite=overwrite, stop=stop
+                )
+    except (ScenarioError, ResultsError) as exc:
         _fail(str(exc))
+    _exit_for(path, stop)
+
+
+def _exit_for(path: Path, stop) -> None:
+    """Print the run's outcome and exit with its status (see ``run``)."""
     import json
 
-    info = json.loads((path / "run.json").read_text())
+    try:
+        info = json.loads((path / "run.json").read_text())
+    except (OSError, ValueError) as exc:
+        _fail(f"{path}: run.json unreadable after the run: {exc}")
+        return
     typer.echo(f"{info['status']}: {info['reason']} — results in {path}")
+    for warning in info.get("warnings", []):
+        typer.secho(f"warning: {warning}", fg=typer.colors.YELLOW, err=True)
     if info["status"] == "failed":
         raise typer.Exit(1)
+    if info["status"] == "interrupted":
+        raise typer.Exit(stop.exit_code)
 
 
 @app.command()
@@ -80,27 +118,32 @@ def validate(
     scenario: Annotated[str, typer.Argument(help="scenario file (TOML) or built-in name")],
     set_: Annotated[list[str] | None, typer.Option("--set", "-s")] = None,
 ) -> None:
-    """Check a scenario; print particle counts and estimates of memory and run time."""
-    from nadare.scenario.build import estimate, resolve
+    """Check a scenario (and each of its variants) as a run would, without writing
+    anything; print particle counts and estimates of memory and run time."""
+    from nadare.runner import check
+    from nadare.scenario.build import estimate
     from nadare.scenario.load import load_scenario
 
     try:
-        s = resolve(load_scenario(scenario, set_ or []))
-        e = estimate(s)
+        runs = check(load_scenario(scenario, set_ or []))
+        estimates = [(name, s, estimate(s)) for name, s in runs]
     except ScenarioError as exc:
         _fail(str(exc))
-    typer.echo(f"{s.name}: valid ({s.dimension}D, l0 = {s.numerics.spacing_m} m)")
-    typer.echo(
-        f"  particles: {e['fluid']} fluid, {e['wall']} wall, {e['dummy']} dummy, "
-        f"{e['structure']} structure, {e['erodible']} erodible ({e['total']} total; terrain "
-        "walls: those near the release — more are made as the flow moves)"
-    )
-    typer.echo(f"  neighbours per particle: ~{e['neighbors_per_particle']}")
-    typer.echo(f"  memory: ~{e['memory_bytes'] / 2**20:.0f} MiB")
-    typer.echo(
-        f"  steps: ~{e['steps']}, run time: ~{e['run_time_s']:.0f} s on 2 cores "
-        "(rough: from the benchmark cost per particle-step)"
-    )
+        return
+    for name, s, e in estimates:
+        head = f"variant {name}" if name else s.name
+        typer.echo(f"{head}: valid ({s.dimension}D, l0 = {s.numerics.spacing_m} m)")
+        typer.echo(
+            f"  particles: {e['fluid']} fluid, {e['wall']} wall, {e['dummy']} dummy, "
+            f"{e['structure']} structure, {e['erodible']} erodible ({e['total']} total; "
+            "terrain walls: those near the release — more are made as the flow moves)"
+        )
+        typer.echo(f"  neighbours per particle: ~{e['neighbors_per_particle']}")
+        typer.echo(f"  memory: ~{e['memory_bytes'] / 2**20:.0f} MiB")
+        typer.echo(
+            f"  steps: ~{e['steps']}, run time: ~{e['run_time_s']:.0f} s on 2 cores "
+            "(rough: from the benchmark cost per particle-step)"
+        )
 
 
 class _VariantProgress:
@@ -170,7 +213,7 @@ class _VariantProgress:
         self._halt.set()
 
 
-def _compare(s, out, threads, scheduler, workers) -> None:
+def _compare(s, out, threads, scheduler, workers, overwrite, stop) -> None:
     import json
 
     from nadare.variants import DaskExecutor, LocalExecutor, run_comparison
@@ -184,7 +227,14 @@ def _compare(s, out, threads, scheduler, workers) -> None:
     watch = _VariantProgress(out, [v.name for v in s.variants], s.numerics.end_time_s)
     try:
         run_comparison(
-            s, out, executor, threads=threads or 1, on_done=watch.done, on_skip=watch.skipped
+            s,
+            out,
+            executor,
+            threads=threads or 1,
+            on_done=watch.done,
+            on_skip=watch.skipped,
+            overwrite=overwrite,
+            stop=stop,
         )
     finally:
         watch.stop()
@@ -192,10 +242,17 @@ def _compare(s, out, threads, scheduler, workers) -> None:
             executor.close()
     failed = 0
     for v in s.variants:
-        info = json.loads((out / v.name / "run.json").read_text())
+        try:
+            info = json.loads((out / v.name / "run.json").read_text())
+        except (OSError, ValueError):
+            typer.echo(f"  {v.name}: not run")
+            continue
         failed += info["status"] == "failed"
         typer.echo(f"  {v.name}: {info['status']}: {info['reason']}")
     typer.echo(f"comparison: {out / 'report.html'}")
+    if stop():
+        typer.echo(f"comparison {stop()}; run the same command again to continue it")
+        raise typer.Exit(stop.exit_code)
     if failed:
         raise typer.Exit(1)
 
@@ -205,24 +262,46 @@ def report(
     directory: Annotated[Path, typer.Argument(help="a results directory (a run or a comparison)")],
 ) -> None:
     """(Re)build report.md and report.html of a run, or of a comparison of variants."""
-    import json
-
     from nadare.analysis.report import write_comparison, write_report
 
     directory = Path(directory)
     if (directory / "run.json").exists():
-        md, html = write_report(directory)
+        kind, write = "run", lambda: write_report(directory)
     elif (directory / "variants.json").exists():
-        runs = {
-            k: Path(v)
-            for k, v in json.loads((directory / "variants.json").read_text())["variants"].items()
-        }
-        runs = {k: (v if v.exists() else directory / k) for k, v in runs.items()}
-        md, html = write_comparison(directory, runs, title=directory.name)
+        runs = _comparison_runs(directory)
+        kind, write = "comparison", lambda: write_comparison(directory, runs, directory.name)
     else:
         _fail(f"{directory}: neither a run (run.json) nor a comparison (variants.json)")
         return
+    md, html = _write_owned(directory, kind, write)
     typer.echo(f"wrote {md} and {html}")
+
+
+def _write_owned(directory: Path, kind: str, write):
+    """Run ``write`` with the files it makes listed in the directory's manifest; while a
+    run holds the directory, the report is written unlisted (the run rewrites it)."""
+    from nadare.io.results import ResultsDirectory
+    from nadare.io.run_lock import lock_holder
+
+    if lock_holder(directory) is not None:
+        return write()
+    return ResultsDirectory(directory, kind=kind).adopt_new(write, ("report.md", "report.html"))
+
+
+def _comparison_runs(directory: Path) -> dict[str, Path]:
+    """Variant name -> run directory, from a comparison's variants.json."""
+    import json
+
+    path = directory / "variants.json"
+    try:
+        listed = json.loads(path.read_text())["variants"]
+        if not isinstance(listed, dict) or not all(isinstance(v, str) for v in listed.values()):
+            raise TypeError("'variants' is not a table of name = directory")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        _fail(f"{path}: not a comparison nadare wrote ({type(exc).__name__}: {exc})")
+    runs = {str(k): Path(v) for k, v in listed.items()}
+    # the comparison may have been moved: fall back on the variant's folder beside it
+    return {k: (v if v.exists() else directory / Path(k).name) for k, v in runs.items()}
 
 
 @app.command()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import platform
@@ -13,15 +14,19 @@ import numpy as np
 
 from nadare import __version__
 from nadare.analysis.figures import plot_particles, plot_timeseries
+from nadare.geometry.outflow import TankOutflow
 from nadare.geometry.terrain_walls import TerrainBoundary
-from nadare.io.checkpoint import read_checkpoint, read_state
+from nadare.geometry.walls import BoxTank
+from nadare.interrupt import StopRequest
+from nadare.io.checkpoint import CheckpointError, read_latest
 from nadare.io.results import (
     CheckpointWriter,
     ResultsDirectory,
+    ResultsError,
     SnapshotWriter,
     TimeseriesWriter,
 )
-from nadare.io.tables import truncate_after_step
+from nadare.io.tables import truncate_after_step, truncate_after_time
 from nadare.io.terrain_outputs import PATH_COLUMNS, TerrainWriter
 from nadare.scenario.build import build_geometry, build_particles, build_step, resolve
 from nadare.scenario.load import ScenarioError, load_scenario, resolved_toml, scenario_hash
@@ -112,9 +117,10 @@ def _run_settings(s: Scenario, geo) -> RunSettings:
     l0 = s.numerics.spacing_m
     lo, hi = geo.walls.bounds()
     margin = geo.layers * l0
-    if geo.terrain is not None:
-        # Particles that leave the terrain in plan are removed by the TerrainBoundary
-        # before the next step; only the vertical bounds stay a failure.
+    if geo.terrain is not None or isinstance(geo.walls, BoxTank):
+        # Particles that leave the terrain or go over an open tank's walls in plan are
+        # removed by the boundary (_boundaries) before the next step; only the vertical
+        # bounds stay a failure.
         lo[:-1] -= 1e6
         hi[:-1] += 1e6
     lo = lo - margin
@@ -136,17 +142,50 @@ def _run_settings(s: Scenario, geo) -> RunSettings:
         stop_kinetic_energy_fraction=s.stop.kinetic_energy_fraction,
         stop_min_flowing=s.stop.min_flowing,
         stop_not_before=s.stop.not_before_s,
+        fail_unconverged=getattr(s.numerics, "on_unconverged", "fail") == "fail",
     )
 
 
-def _meta(sim) -> dict:
-    return {
-        "time": sim.time,
-        "step": sim.step,
-        "steps_done": sim.stepper.steps_done,
-        "totals": sim.totals.to_dict(),
-        "wall_time": sim.wall_time,
-    }
+def _meta(s: Scenario):
+    """What a checkpoint records besides the arrays (the scenario hash guards resume)."""
+    digest = scenario_hash(s)
+
+    def meta(sim) -> dict:
+        return {
+            "time": sim.time,
+            "step": sim.step,
+            "steps_done": sim.stepper.steps_done,
+            "totals": sim.totals.to_dict(),
+            "wall_time": sim.wall_time,
+            "scenario_sha256": digest,
+        }
+
+    return meta
+
+
+def check(scenario: Scenario) -> list[tuple[str, Scenario]]:
+    """Every check that ``run`` makes before it touches a results directory, for the
+    scenario and each of its variants; returns (name, resolved scenario) per run ("" for
+    a scenario without variants). Raises :class:`ScenarioError` naming the key."""
+    from nadare.variants import expand
+
+    runs = expand(scenario) if scenario.variants else [("", scenario)]
+    out = []
+    for name, sc in runs:
+        s = resolve(sc)
+        try:
+            build_step(s, build_geometry(s))
+        except ScenarioError as exc:
+            if name:
+                raise ScenarioError(f"variant '{name}': {exc}") from None
+            raise
+        out.append((name, s))
+    return out
+
+
+def default_out(s: Scenario) -> Path:
+    """results/NAME (the scenario's name is a single path component: schema)."""
+    return Path("results") / s.name
 
 
 def run(
@@ -157,10 +196,15 @@ def run(
     max_steps: int | None = None,
     quiet: bool = False,
     progress: bool = True,
+    overwrite: bool = False,
+    stop: StopRequest | None = None,
 ) -> Path:
     """Run a scenario (object, file or built-in name) and return its results directory.
 
-    Everything that can be checked is checked before anything is written.
+    Everything that can be checked is checked before the results directory is touched;
+    then the directory is claimed (refused if it holds files nadare did not write,
+    unless ``overwrite``, or if another run holds it) and the previous run's files are
+    replaced. ``stop``: polled once per step (signals, a comparison's stop).
     """
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, overrides)
@@ -168,11 +212,21 @@ def run(
         raise ScenarioError("overrides apply to scenario files, not to Scenario objects")
     s = resolve(scenario)
     geo = build_geometry(s)
+    stepper = build_step(s, geo)
     particles = build_particles(s, geo)
-    results = ResultsDirectory(Path(out) if out else Path("results") / s.name)
-    results.prepare(fresh=True)
-    results.write_text("scenario.toml", resolved_toml(s))
-    return _execute(s, geo, particles, results, threads, max_steps, quiet, progress, None)
+    results = ResultsDirectory(Path(out) if out else default_out(s))
+    results.claim(overwrite)
+    try:
+        results.prepare(fresh=True)
+        results.write_text("scenario.toml", resolved_toml(s))
+        return _execute(
+            s, geo, particles, stepper, results, threads, max_steps, quiet, progress, None, stop
+        )
+    finally:
+        results.release()
+
+
+FINISHED = ("completed", "stopped")
 
 
 def resume(
@@ -181,89 +235,155 @@ def resume(
     max_steps: int | None = None,
     quiet: bool = False,
     progress: bool = True,
+    force: bool = False,
+    stop: StopRequest | None = None,
 ) -> Path:
-    """Continue the run in ``directory`` from its checkpoint."""
-    results = ResultsDirectory(Path(directory))
-    if not results.file("checkpoint.h5").exists():
-        raise ScenarioError(f"{directory}: no checkpoint.h5 to resume from")
-    s = resolve(load_scenario(results.file("scenario.toml")))
-    geo = build_geometry(s)
-    particles, meta = read_checkpoint(results.file("checkpoint.h5"))
-    truncate_after_step(results.file("timeseries.csv"), int(meta["step"]))
-    return _execute(s, geo, particles, results, threads, max_steps, quiet, progress, meta)
+    """Continue the run in ``directory`` from its newest readable checkpoint.
 
+    Refuses a scenario.toml that no longer matches the checkpoint's scenario hash unless
+    ``force``; a finished run is left as it is."""
+    directory = Path(directory)
+    if not (directory / "scenario.toml").is_file():
+        raise ScenarioError(
+            f"--resume {directory}: not a nadare results directory (no scenario.toml)"
+        )
+    info = _read_run_json(directory)
+    if info.get("status") in FINISHED:
+        log.info("%s: the run has finished (%s); nothing to resume", directory, info["status"])
+        return directory
+    s = resolve(load_scenario(directory / "scenario.toml"))
+    try:
+        ckpt = read_latest(directory)
+    except CheckpointError as exc:
+        raise ScenarioError(f"--resume: {exc}; start the run again without --resume") from None
+    stored = ckpt.meta.get("scenario_sha256") or info.get("scenario_sha256")
+    now = scenario_hash(s)
+    if stored and stored != now and not force:
+        raise ScenarioError(
+            f"--resume {directory}: scenario.toml was changed after the checkpoint was written "
+            f"(scenario hash {now[:12]}…, checkpoint {stored[:12]}…); restore it, or pass "
+            "--force to continue with the changed scenario"
+        )
+    if stored and stored != now:
+        log.warning("%s: resuming with a changed scenario.toml (--force)", directory)
+    geo = build_geometry(s)
+    stepper = build_step(s, geo)
+    if ckpt.particles.dim != s.dimension:
+        raise ScenarioError(f"--resume {directory}: the checkpoint is {ckpt.particles.dim}D")
+    results = ResultsDirectory(directory)
+    results.claim(overwrite=True)  # resuming deletes nothing, whatever else is there
+    try:
+        step, t = int(ckpt.meta["step"]), float(ckpt.meta["time"])
+        truncate_after_step(results.file("timeseries.csv"), step)
+        for name in TERRAIN_TABLES:
+            truncate_after_time(results.path / name, t)
+        return _execute(
+            s,
+            geo,
+            ckpt.particles,
+            stepper,
+            results,
+            threads,
+            max_steps,
+            quiet,
+            progress,
+            ckpt,
+            stop,
+        )
+    finally:
+        results.release()
+
+
+def _read_run_json(directory: Path) -> dict:
+    try:
+        data = json.loads((Path(directory) / "run.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+#: Tables of terrain runs with a row per output interval (column t), cut on resume.
+TERRAIN_TABLES = ("gates.csv", "structures.csv")
 
 #: Below this many particles a run uses one thread unless --threads says otherwise.
 SMALL_RUN_PARTICLES = 8000
 
 
-def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, meta) -> Path:
+def _set_threads(threads: int | None, n: int) -> int | None:
     import numba
 
-    if not threads and particles.n < SMALL_RUN_PARTICLES:
+    if not threads and n < SMALL_RUN_PARTICLES:
         # Small runs: a parallel region costs more than it saves, and a busy second core
         # makes numba's barriers stall (measured 100× slower on a shared 2-core machine).
         threads = 1
     numba.set_num_threads(int(threads) if threads else numba.config.NUMBA_NUM_THREADS)
-    handler = _setup_logging(results, quiet)
-    try:
-        stepper = build_step(s, geo)
-        resume_time = None if meta is None else float(meta["time"])
-        snapshots = SnapshotWriter(
+    return threads
+
+
+class _Outputs:
+    """The writers of one run, in the order they fire."""
+
+    def __init__(self, s: Scenario, geo, results: ResultsDirectory, resume_time) -> None:
+        appending = resume_time is not None
+        self.snapshots = SnapshotWriter(
             results,
             s.output.snapshot_interval_s,
             _figure_callback(s.numerics.spacing_m, s.name) if s.output.figures else None,
             resume_time,
         )
-        terrain = None
+        self.terrain = None
         if geo.terrain is not None:
-            terrain = TerrainWriter(
-                results,
-                geo.terrain,
-                s,
-                s.output.timeseries_interval_s,
-                append=meta is not None,
+            self.terrain = TerrainWriter(
+                results, geo.terrain, s, s.output.timeseries_interval_s, append=appending
             )
-        checkpoints = CheckpointWriter(
+        self.checkpoints = CheckpointWriter(
             results,
             s.output.checkpoint_interval_s,
-            _meta,
-            terrain.state if terrain is not None else None,
+            _meta(s),
+            self.terrain.state if self.terrain is not None else None,
         )
-        writers = [
-            TimeseriesWriter(
-                results,
-                s.output.timeseries_interval_s,
-                append=meta is not None,
-                extra_columns=PATH_COLUMNS if terrain is not None else None,
-            ),
-            snapshots,
-            checkpoints,
-        ]
-        if terrain is not None:
-            writers.insert(0, terrain)
+        timeseries = TimeseriesWriter(
+            results,
+            s.output.timeseries_interval_s,
+            append=appending,
+            extra_columns=PATH_COLUMNS if self.terrain is not None else None,
+        )
+        self.writers = [timeseries, self.snapshots, self.checkpoints]
+        if self.terrain is not None:
+            self.writers.insert(0, self.terrain)
+
+
+def _execute(
+    s, geo, particles, stepper, results, threads, max_steps, quiet, progress, ckpt, stop
+) -> Path:
+    threads = _set_threads(threads, particles.n)
+    handler = _setup_logging(results, quiet)
+    try:
+        resume_time = None if ckpt is None else float(ckpt.meta["time"])
+        outputs = _Outputs(s, geo, results, resume_time)
         bar = _Progress(s.numerics.end_time_s, resume_time or 0.0, progress and not quiet)
-        boundaries = []
-        if geo.terrain is not None:
-            boundaries.append(TerrainBoundary(geo.terrain.walls, s.numerics.spacing_m))
-        sim = Simulation(particles, stepper, _run_settings(s, geo), writers, bar, boundaries)
+        boundaries = _boundaries(s, geo)
+        sim = Simulation(
+            particles, stepper, _run_settings(s, geo), outputs.writers, bar, boundaries, stop
+        )
         sim.results = results
-        if terrain is not None:
-            sim.row_extras.append(terrain.path_row)
+        if outputs.terrain is not None:
+            sim.row_extras.append(outputs.terrain.path_row)
         started = datetime.now(UTC).isoformat(timespec="seconds")
-        if meta is not None:
-            sim.time, sim.step = float(meta["time"]), int(meta["step"])
-            stepper.steps_done = int(meta["steps_done"])
-            sim.totals = Totals.from_dict(meta["totals"])
-            for b in boundaries:
-                b.lost = sim.totals.lost
-                b.corrected = sim.totals.bed_corrections
-            if terrain is not None:
-                terrain.restore(read_state(results.file("checkpoint.h5")))
-            sim.wall_time = float(meta["wall_time"])
-            for w in writers:
-                w.schedule.fired(sim.time)
-            log.info("resuming %s at t = %.6g s, step %d", s.name, sim.time, sim.step)
+        if ckpt is not None:
+            _restore(sim, ckpt, boundaries, outputs)
+            started = _read_run_json(results.path).get("started", started)
+            if ckpt.skipped:
+                log.warning(
+                    "%s: %s; using %s", results.path, "; ".join(ckpt.skipped), ckpt.path.name
+                )
+            log.info(
+                "resuming %s at t = %.6g s, step %d (from %s)",
+                s.name,
+                sim.time,
+                sim.step,
+                ckpt.path.name,
+            )
         else:
             log.info(
                 "%s: %d fluid, %d wall, %d dummy particles; l0 = %g m; n0 = %.4f, λ = %.4g m²",
@@ -276,20 +396,14 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
                 geo.reference.lambda_laplacian,
             )
         sim.status = "running"
-        results.write_json("run.json", _summary(s, sim, threads, started))
+        write_summary = lambda: results.write_json(  # noqa: E731
+            "run.json", _summary(s, sim, threads, started)
+        )
+        write_summary()
+        outputs.checkpoints.after_save = write_summary  # run.json follows the checkpoints
         status = sim.run(max_steps=max_steps)
-        if status in ("completed", "stopped"):
-            if not snapshots.entries or snapshots.entries[-1][0] < sim.time - 1e-12:
-                snapshots.write(sim, sim.row())
-            checkpoints.save(sim)
-        if terrain is not None:
-            sim.terrain_summary = terrain.finish(sim)
-        sim.close()
         bar.close()
-        results.write_json("run.json", _summary(s, sim, threads, started))
-        if s.output.figures and results.file("timeseries.csv").exists():
-            plot_timeseries(results.path)
-        _report(results)
+        _finish(s, sim, outputs, results, write_summary)
         log.info(
             "%s: %s — %s (%d steps, %.1f s wall)",
             s.name,
@@ -304,12 +418,71 @@ def _execute(s, geo, particles, results, threads, max_steps, quiet, progress, me
     return results.path
 
 
+def _boundaries(s: Scenario, geo) -> list:
+    """The geometry the time loop updates: terrain walls near the flow, or the outflow
+    over an open tank's walls (both remove and count the fluid that leaves)."""
+    if geo.terrain is not None:
+        return [TerrainBoundary(geo.terrain.walls, s.numerics.spacing_m)]
+    if isinstance(geo.walls, BoxTank):
+        return [TankOutflow(geo.walls.size, geo.layers * s.numerics.spacing_m)]
+    return []
+
+
+def _restore(sim: Simulation, ckpt, boundaries, outputs: _Outputs) -> None:
+    """Put a simulation back where checkpoint ``ckpt`` left it."""
+    meta = ckpt.meta
+    sim.time, sim.step = float(meta["time"]), int(meta["step"])
+    sim.stepper.steps_done = int(meta["steps_done"])
+    sim.totals = Totals.from_dict(meta["totals"])
+    for b in boundaries:
+        b.lost = sim.totals.lost
+        b.corrected = sim.totals.bed_corrections
+    if outputs.terrain is not None:
+        outputs.terrain.restore(ckpt.state)
+    sim.wall_time = float(meta["wall_time"])
+    for w in outputs.writers:
+        w.schedule.fired(sim.time)
+
+
+def _finish(s: Scenario, sim: Simulation, outputs: _Outputs, results, write_summary) -> None:
+    """The final snapshot and checkpoint, the terrain outputs, run.json, figures and the
+    report; a write that fails (disk full) marks the run failed and keeps the rest."""
+    try:
+        if sim.status in FINISHED:
+            entries = outputs.snapshots.entries
+            if not entries or entries[-1][0] < sim.time - 1e-12:
+                outputs.snapshots.write(sim, sim.row())
+        if sim.status in (*FINISHED, "interrupted") and sim.consistent:
+            outputs.checkpoints.save(sim)
+        if outputs.terrain is not None:
+            sim.terrain_summary = results.adopt_new(lambda: outputs.terrain.finish(sim))
+        sim.close()
+    except OSError as exc:
+        sim.status = "failed"
+        sim.reason = f"could not write the results: {exc}"
+        log.error("%s", sim.reason)
+    try:
+        write_summary()
+    except OSError as exc:
+        log.error("run.json not written: %s", exc)
+        raise ResultsError(
+            f"{results.path}: the run ended ({sim.status}: {sim.reason}) but run.json could "
+            f"not be written: {exc}"
+        ) from None
+    if s.output.figures and results.file("timeseries.csv").exists():
+        try:
+            results.adopt_new(lambda: plot_timeseries(results.path), ("figures/timeseries.png",))
+        except Exception as exc:  # noqa: BLE001 — a figure never loses the run
+            log.warning("time-series figure not drawn: %s", exc)
+    _report(results)
+
+
 def _report(results: ResultsDirectory) -> None:
     """report.md / report.html of the run (a report that fails never loses the run)."""
     try:
         from nadare.analysis.report import write_report
 
-        write_report(results.path)
+        results.adopt_new(lambda: write_report(results.path), ("report.md", "report.html"))
     except Exception as exc:  # noqa: BLE001 — the results are already written
         log.warning("report not written: %s", exc)
 
@@ -389,6 +562,7 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
     }
     if getattr(sim, "terrain_summary", None) is not None:
         data["terrain"] = sim.terrain_summary
+    data["warnings"] = run_warnings(s, tot)
     if sim.failure is not None:
         data["failure"] = {
             "step": sim.failure.step,
@@ -396,3 +570,16 @@ def _summary(s: Scenario, sim: Simulation, threads, started: str) -> dict:
             "reason": sim.failure.reason,
         }
     return data
+
+
+def run_warnings(s: Scenario, tot: Totals) -> list[str]:
+    """What makes a finished run's results doubtful, one sentence each (run.json
+    "warnings"; the command line prints them)."""
+    out = []
+    if tot.unconverged_steps:
+        out.append(
+            f"the pressure solve did not reach numerics.pressure_tolerance = "
+            f"{s.numerics.pressure_tolerance:g} in {tot.unconverged_steps} of {tot.steps} "
+            f"steps (numerics.pressure_max_iterations = {s.numerics.pressure_max_iterations})"
+        )
+    return out

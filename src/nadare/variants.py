@@ -15,14 +15,21 @@ import json
 import logging
 import multiprocessing
 import os
+import signal
+import threading
+import time
 import tomllib
+import uuid
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, as_completed, wait
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Protocol
 
 from pydantic import ValidationError
 
+from nadare.interrupt import StopRequest, catch_signals
+from nadare.io.results import ResultsDirectory
 from nadare.scenario.load import (
     ScenarioError,
     _format_error,
@@ -54,18 +61,76 @@ def expand(scenario: Scenario) -> list[tuple[str, Scenario]]:
     return out
 
 
-def run_variant(toml_text: str, out: str, threads: int | None) -> str:
+def run_variant(
+    toml_text: str,
+    out: str,
+    threads: int | None,
+    overwrite: bool = False,
+    stop_event: str | None = None,
+    stop: StopRequest | None = None,
+) -> str:
     """Run one resolved scenario (TOML text) into ``out``; the unit of work of executors
-    (a plain top-level function so that it pickles for worker processes and Dask)."""
+    (a plain top-level function so that it pickles for worker processes and Dask).
+
+    In a worker process SIGINT / SIGTERM end the run cleanly ("interrupted");
+    ``stop_event``: the name of a Dask Event whose setting does the same on a cluster;
+    ``stop``: the comparison's own request, for variants run in the calling process."""
     from nadare.runner import run
 
+    own = stop is None
+    if stop is None:
+        stop = _WORKER_STOP if _WORKER_STOP is not None else StopRequest()
+    if stop_event is not None:
+        stop.also(_dask_event_poll(stop_event))
+    if stop():  # asked to stop before this variant started: leave its directory alone
+        return out
     scenario = Scenario.model_validate(tomllib.loads(toml_text))
-    return str(run(scenario, out=Path(out), threads=threads, quiet=True, progress=False))
+    _RUNNING.set()
+    try:
+        with catch_signals(stop) if own else nullcontext():
+            return str(
+                run(
+                    scenario,
+                    out=Path(out),
+                    threads=threads,
+                    quiet=True,
+                    progress=False,
+                    overwrite=overwrite,
+                    stop=stop,
+                )
+            )
+    finally:
+        _RUNNING.clear()
+
+
+def _dask_event_poll(name: str, every_s: float = 1.0) -> Callable[[], str | None]:
+    """A poll of the Dask Event ``name`` (at most one scheduler round trip per second)."""
+    from distributed import Event
+
+    event = Event(name)
+    last = [0.0]
+
+    def poll() -> str | None:
+        now = time.monotonic()
+        if now - last[0] < every_s:
+            return None
+        last[0] = now
+        return "interrupted: the comparison was stopped" if event.is_set() else None
+
+    return poll
 
 
 class Executor(Protocol):
-    def map(self, fn: Callable, *iterables: Iterable, on_done: Callable | None = None) -> list:
-        """fn applied to the items, results in order; ``on_done(result)`` as each ends."""
+    def map(
+        self,
+        fn: Callable,
+        *iterables: Iterable,
+        on_done: Callable | None = None,
+        stop: StopRequest | None = None,
+    ) -> list:
+        """fn applied to the items, results in order; ``on_done(result)`` as each ends.
+        When ``stop()`` gives a reason, the running items are asked to end cleanly, the
+        waiting ones are dropped, and map returns once every worker is idle."""
 
 
 def default_workers(jobs: int) -> int:
@@ -77,13 +142,52 @@ def default_workers(jobs: int) -> int:
     return max(1, min(jobs, (os.cpu_count() or 1) + 1))
 
 
+#: In a worker process: set by SIGTERM at any moment, also between runs, so that a
+#: variant about to start does not start (see _worker_init).
+_WORKER_STOP: StopRequest | None = None
+#: In a worker process: set while a variant runs (the parent watch waits for its end).
+_RUNNING = threading.Event()
+
+
+def _worker_init() -> None:
+    """In each worker process: SIGTERM sets the worker's stop request (a running variant
+    ends cleanly, a waiting one does not start); Ctrl-C is left to the comparison's
+    process, which stops the runs; and a watch thread ends the worker when its parent
+    has gone, however it went (kill -9 included), once the running variant has written
+    its status, so that no worker outlives the comparison."""
+    global _WORKER_STOP
+    stop = _WORKER_STOP = StopRequest()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda signum, frame: stop.set("interrupted by SIGTERM", signum))
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=_watch_parent, args=(parent.pid, stop), daemon=True).start()
+
+
+def _watch_parent(parent_pid: int, stop: StopRequest, every_s: float = 0.5) -> None:
+    """Poll whether the parent process still exists; when it does not, stop the running
+    variant, wait for it to end cleanly and leave (nobody is left to take the result)."""
+    while os.getppid() == parent_pid:
+        time.sleep(every_s)
+    stop.set("interrupted: the comparison's process ended", int(signal.SIGTERM))
+    while _RUNNING.is_set():
+        time.sleep(0.1)
+    os._exit(128 + int(signal.SIGTERM))
+
+
 class LocalExecutor:
     """Worker processes on this machine (``workers`` of them; default_workers)."""
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers
 
-    def map(self, fn: Callable, *iterables: Iterable, on_done: Callable | None = None) -> list:
+    def map(
+        self,
+        fn: Callable,
+        *iterables: Iterable,
+        on_done: Callable | None = None,
+        stop: StopRequest | None = None,
+    ) -> list:
         items = list(zip(*iterables, strict=True))
         if not items:
             return []
@@ -91,19 +195,48 @@ class LocalExecutor:
         if workers <= 1 or len(items) == 1:
             results = []
             for args in items:
-                results.append(fn(*args))
+                if stop is not None and stop():
+                    break
+                results.append(fn(*args, stop=stop) if stop is not None else fn(*args))
                 if on_done is not None:
                     on_done(results[-1])
             return results
         # spawn, not fork: forking a process whose numba thread pool is running crashes
         # the children (seen in the test suite as BrokenProcessPool)
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=context, initializer=_worker_init
+        )
+        try:
             futures = [pool.submit(fn, *args) for args in items]
-            if on_done is not None:
-                for f in as_completed(futures):
-                    on_done(f.result())
-            return [f.result() for f in futures]
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                for f in done:
+                    if on_done is not None and not f.cancelled():
+                        on_done(f.result())
+                if pending and stop is not None and stop():
+                    for f in pending:
+                        f.cancel()
+                    _signal_workers(pool, signal.SIGTERM)
+                    for f in as_completed(f for f in pending if not f.cancelled()):
+                        if on_done is not None:
+                            on_done(f.result())
+                    break
+            return [f.result() for f in futures if f.done() and not f.cancelled()]
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _signal_workers(pool: ProcessPoolExecutor, sig: int) -> None:
+    """Send ``sig`` to every worker process of ``pool`` (each ends its run cleanly)."""
+    # ProcessPoolExecutor has no public list of its processes; _processes (pid ->
+    # Process) has been there since Python 3.2.
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        try:
+            os.kill(proc.pid, sig)
+        except (ProcessLookupError, TypeError):
+            pass
 
 
 class DaskExecutor:
@@ -116,14 +249,37 @@ class DaskExecutor:
         self.client = address if isinstance(address, Client) else Client(address)
         self.own = not isinstance(address, Client)
 
-    def map(self, fn: Callable, *iterables: Iterable, on_done: Callable | None = None) -> list:
-        from distributed import as_completed as dask_completed
+    def map(
+        self,
+        fn: Callable,
+        *iterables: Iterable,
+        on_done: Callable | None = None,
+        stop: StopRequest | None = None,
+    ) -> list:
+        from distributed import Event
+        from distributed import wait as dask_wait
 
         items = list(zip(*iterables, strict=True))
-        futures = [self.client.submit(fn, *args, pure=False) for args in items]
-        if on_done is not None:
-            for f in dask_completed(futures):
-                on_done(f.result())
+        name = f"nadare-stop-{uuid.uuid4().hex}"
+        event = Event(name, client=self.client)
+        futures = [
+            self.client.submit(fn, *args, stop_event=name, pure=False, key=f"{name}-{i}")
+            for i, args in enumerate(items)
+        ]
+        pending = list(futures)
+        stopping = False
+        while pending:
+            try:
+                dask_wait(pending, timeout=0.5, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                pass
+            for f in [f for f in pending if f.done()]:
+                pending.remove(f)
+                if on_done is not None:
+                    on_done(f.result())
+            if not stopping and pending and stop is not None and stop():
+                stopping = True
+                event.set()  # running variants end cleanly; waiting ones return at once
         return self.client.gather(futures)
 
     def close(self) -> None:
@@ -151,41 +307,50 @@ def run_comparison(
     threads: int | None = 1,
     on_done: Callable[[str], None] | None = None,
     on_skip: Callable[[str], None] | None = None,
+    overwrite: bool = False,
+    stop: StopRequest | None = None,
 ) -> Path:
     """Run every variant of ``scenario`` into ``out/<variant>`` and write the comparison
     report in ``out``; returns ``out``. ``on_done(results_dir)`` is called as each
     variant ends (in the order they end), ``on_skip(results_dir)`` for each finished one
-    found and not run again."""
-    from nadare.scenario.build import resolve
+    found and not run again. Every variant is checked whole before ``out`` is touched;
+    ``stop`` (a signal) ends the running variants cleanly and still writes the report."""
+    from nadare.runner import check
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    variants = expand(scenario)
-    for _, s in variants:  # every variant must build before anything runs
-        resolve(s)
-    todo = [(n, s) for n, s in variants if not finished(out / n, s)]
-    for n, _ in variants:
-        if all(n != m for m, _ in todo):
-            log.info("variant %s: finished run found in %s, skipped", n, out / n)
-            if on_skip is not None:
-                on_skip(str(out / n))
-    executor = executor or LocalExecutor()
-    texts = [resolved_toml(resolve(s)) for _, s in todo]
-    dirs = [str(out / n) for n, _ in todo]
-    executor.map(run_variant, texts, dirs, [threads] * len(todo), on_done=on_done)
-    from nadare.analysis.report import write_comparison
-
-    write_comparison(out, {n: out / n for n, _ in variants}, title=scenario.name)
-    (out / "variants.json").write_text(
-        json.dumps(
-            {
-                "scenario": scenario.name,
-                "variants": {n: str(out / n) for n, _ in variants},
-                "ran": [n for n, _ in todo],
-                "executor": type(executor).__name__,
-            },
-            indent=2,
+    variants = [(n, s) for n, s in check(scenario)]
+    results = ResultsDirectory(out, kind="comparison")
+    results.claim(overwrite)
+    try:
+        results.prepare(fresh=False)
+        todo = [(n, s) for n, s in variants if not finished(out / n, s)]
+        for n, _ in variants:
+            if all(n != m for m, _ in todo):
+                log.info("variant %s: finished run found in %s, skipped", n, out / n)
+                if on_skip is not None:
+                    on_skip(str(out / n))
+        executor = executor or LocalExecutor()
+        texts = [resolved_toml(s) for _, s in todo]
+        dirs = [str(out / n) for n, _ in todo]
+        k = len(todo)
+        executor.map(
+            run_variant, texts, dirs, [threads] * k, [overwrite] * k, on_done=on_done, stop=stop
         )
-        + "\n"
-    )
+        from nadare.analysis.report import write_comparison
+
+        runs = {n: out / n for n, _ in variants}
+        results.adopt_new(
+            lambda: write_comparison(out, runs, title=scenario.name), ("report.md", "report.html")
+        )
+        summary = {
+            "scenario": scenario.name,
+            "variants": {n: str(out / n) for n, _ in variants},
+            "ran": [n for n, _ in todo],
+            "executor": type(executor).__name__,
+        }
+        if stop is not None and stop():
+            summary["interrupted"] = stop()
+        results.write_text("variants.json", json.dumps(summary, indent=2) + "\n")
+    finally:
+        results.release()
     return out

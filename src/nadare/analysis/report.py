@@ -26,6 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from nadare.io.results import read_run_status  # noqa: E402
 from nadare.io.tables import read_table  # noqa: E402
 
 MAX_SNAPSHOTS = 6
@@ -66,6 +67,8 @@ def load_run(directory: Path) -> RunData:
         data.problems.append(f"results directory {directory} does not exist")
         return data
     data.run = _read_json(directory / "run.json", data.problems)
+    if data.run.get("status") == "running":  # still running, or killed: say which
+        data.run = read_run_status(directory) or data.run
     data.scenario = _read_toml(directory / "scenario.toml", data.problems)
     data.timeseries = _read_csv(directory / "timeseries.csv", data.problems)
     data.gates = _read_csv(directory / "gates.csv", data.problems, required=False)

@@ -33,6 +33,17 @@ def _fmt(value) -> str:
 
 def truncate_after_step(path: Path, step: int) -> None:
     """Drop rows whose ``step`` column exceeds ``step`` (used when resuming)."""
+    _truncate(path, "step", float(step))
+
+
+def truncate_after_time(path: Path, t: float) -> None:
+    """Drop rows whose ``t`` column exceeds ``t`` s (used when resuming)."""
+    _truncate(path, "t", t + 1e-12)
+
+
+def _truncate(path: Path, column: str, limit: float) -> None:
+    """Keep the header and the whole rows whose ``column`` is at most ``limit``; a last
+    row cut short by a kill (too few fields, or no number) is dropped too."""
     path = Path(path)
     if not path.exists():
         return
@@ -41,12 +52,40 @@ def truncate_after_step(path: Path, step: int) -> None:
     if not rows:
         return
     head, body = rows[0], rows[1:]
-    col = head.index("step")
-    kept = [r for r in body if r and int(float(r[col])) <= step]
-    with open(path, "w", newline="") as f:
+    col = head.index(column)
+    kept = [r for r in body if len(r) == len(head) and _number(r[col]) <= limit]
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(head)
         w.writerows(kept)
+    tmp.replace(path)
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return float("inf")
+
+
+def last_row(path: Path) -> dict[str, str] | None:
+    """The last whole row of a CSV table (column -> text), or None (reads the tail only,
+    so it is cheap on a long run's table)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.readline().decode("utf-8", errors="replace").strip().split(",")
+            size = path.stat().st_size
+            f.seek(max(0, size - 65536))
+            lines = f.read().decode("utf-8", errors="replace").splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines[1:]):  # the header, or a line cut by the seek
+        cells = line.strip().split(",")
+        if len(cells) == len(head) and cells != head:
+            return dict(zip(head, cells, strict=True))
+    return None
 
 
 def read_table(path: Path) -> dict[str, list[float]]:

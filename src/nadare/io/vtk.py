@@ -72,7 +72,9 @@ def write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
     for t, name in entries:
         lines.append(f'<DataSet timestep="{t!r}" part="0" file={quoteattr(name)}/>\n')
     lines.append("</Collection>\n</VTKFile>\n")
-    Path(path).write_text("".join(lines))
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text("".join(lines))
+    tmp.replace(path)
 
 
 def read_vtu(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:

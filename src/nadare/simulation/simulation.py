@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -73,6 +74,8 @@ class RunSettings:
     stop_kinetic_energy_fraction: float | None = None
     stop_min_flowing: int | None = None
     stop_not_before: float = 0.0
+    #: an unconverged pressure solve ends the run (numerics.on_unconverged = "fail")
+    fail_unconverged: bool = True
 
 
 @dataclass
@@ -139,6 +142,7 @@ class Simulation:
         writers: list[Writer] | None = None,
         progress=None,
         boundaries: list[Boundary] | None = None,
+        stop: Callable[[], str | None] | None = None,
     ) -> None:
         self.particles = particles
         self.stepper = stepper
@@ -148,6 +152,8 @@ class Simulation:
         #: callables sim -> dict of extra timeseries columns (terrain path diagnostics)
         self.row_extras: list = []
         self.progress = progress
+        #: polled once per step: a reason to end the run now (a signal), or None
+        self.stop = stop
         self.time = 0.0
         self.step = 0
         self.dt = 0.0
@@ -158,6 +164,9 @@ class Simulation:
         self.status = "created"
         self.reason = ""
         self.failure: SimulationFailed | None = None
+        #: False after an interrupt inside a step: the state is then half-advanced and
+        #: must not be checkpointed (the last checkpoint stands)
+        self.consistent = True
         self.wall_time = 0.0
         self.speed = diag.max_speed(particles)  # max |u| of fluid (m/s), once per step
 
@@ -237,6 +246,19 @@ class Simulation:
                 self.step,
                 self.time,
             )
+
+    def check_solver(self, info: StepInfo) -> None:
+        """An unconverged pressure solve is a failure unless the scenario says "warn"
+        (its steps are then counted in run.json and named in the warnings)."""
+        if info.converged or not self.settings.fail_unconverged:
+            return
+        raise SimulationFailed(
+            f"the pressure solve did not converge: residual {info.residual:.3g} after "
+            f"{info.iterations} iterations (numerics.pressure_tolerance, "
+            'numerics.pressure_max_iterations; numerics.on_unconverged = "warn" goes on)',
+            self.step,
+            self.time,
+        )
 
     # -- diagnostics -------------------------------------------------------------------
     def row(self) -> dict[str, float]:
@@ -336,6 +358,12 @@ class Simulation:
                     self.status = "interrupted"
                     self.reason = f"stopped after {max_steps} steps as asked"
                     break
+                why = self.stop() if self.stop is not None else None
+                if why:
+                    self.status = "interrupted"
+                    self.reason = f"{why} at t = {self.time:.6g} s, step {self.step}"
+                    log.warning(self.reason)
+                    break
                 self.dt = self.choose_dt()
                 for b in self.boundaries:
                     if b.update(self.particles):
@@ -352,6 +380,7 @@ class Simulation:
                 self.step += 1
                 steps_here += 1
                 self.check(self.dt)
+                self.check_solver(self.last_info)
                 st = self.stepper
                 ratio = diag.interior_density_ratio(
                     st.last_number_density, st.last_surface, self.particles.kind, st.ref.n0_density
@@ -385,8 +414,17 @@ class Simulation:
             log.error("run failed at %s", exc)
         except KeyboardInterrupt:
             self.status = "interrupted"
-            self.reason = "interrupted by the user (resume with --resume)"
+            self.reason = (
+                f"interrupted by the user at t = {self.time:.6g} s, step {self.step} "
+                "(within a step: the last checkpoint is where a resume starts)"
+            )
+            self.consistent = False
             log.warning(self.reason)
+        except OSError as exc:  # a writer could not write (disk full, folder removed…)
+            self.status = "failed"
+            self.reason = f"could not write the results: {exc}"
+            self.failure = SimulationFailed(self.reason, self.step, self.time)
+            log.error("run failed at step %d, t = %.6g s: %s", self.step, self.time, self.reason)
         finally:
             self.wall_time += time.perf_counter() - start
         return self.status
