@@ -234,3 +234,25 @@ def test_stopping_a_comparison_on_dask_stops_its_runs(tmp_path):
         info = run_json(out / name)
         assert info["status"] == "interrupted", info["reason"]
         assert 0 < info["time_s"] < 3.0
+
+
+def test_running_an_interrupted_comparison_again_continues_its_runs(tmp_path):
+    """Variants stopped part-way are resumed from their checkpoints, not started over."""
+    from nadare.interrupt import StopRequest
+
+    s = tiny(tmp_path)
+    s = s.model_copy(update={"variants": s.variants[:1]})  # one variant: "coarse"
+    polls = []
+    stop = StopRequest()
+    stop.also(lambda: polls.append(1) or ("interrupted by SIGTERM" if len(polls) > 25 else None))
+    out = tmp_path / "cmp"
+    run_comparison(s, out, LocalExecutor(workers=1), threads=1, stop=stop)
+    first = run_json(out / "coarse")
+    assert first["status"] == "interrupted" and 0 < first["steps"]
+    assert "interrupted" in json.loads((out / "variants.json").read_text())
+    run_comparison(s, out, LocalExecutor(workers=1), threads=1)
+    again = run_json(out / "coarse")
+    assert again["status"] == "completed"
+    assert "resuming" in (out / "coarse" / "run.log").read_text()
+    steps = table(out / "coarse")["step"]
+    assert np.array_equal(steps, np.arange(steps.size)) and steps[-1] > first["steps"]

@@ -29,7 +29,7 @@ from typing import Protocol
 from pydantic import ValidationError
 
 from nadare.interrupt import StopRequest, catch_signals
-from nadare.io.results import ResultsDirectory
+from nadare.io.results import ResultsDirectory, read_run_status
 from nadare.scenario.load import (
     ScenarioError,
     _format_error,
@@ -75,7 +75,7 @@ def run_variant(
     In a worker process SIGINT / SIGTERM end the run cleanly ("interrupted");
     ``stop_event``: the name of a Dask Event whose setting does the same on a cluster;
     ``stop``: the comparison's own request, for variants run in the calling process."""
-    from nadare.runner import run
+    from nadare.runner import resume, run
 
     own = stop is None
     if stop is None:
@@ -85,22 +85,30 @@ def run_variant(
     if stop():  # asked to stop before this variant started: leave its directory alone
         return out
     scenario = Scenario.model_validate(tomllib.loads(toml_text))
+    quietly = {"threads": threads, "quiet": True, "progress": False, "stop": stop}
     _RUNNING.set()
     try:
         with catch_signals(stop) if own else nullcontext():
-            return str(
-                run(
-                    scenario,
-                    out=Path(out),
-                    threads=threads,
-                    quiet=True,
-                    progress=False,
-                    overwrite=overwrite,
-                    stop=stop,
-                )
-            )
+            if resumable(Path(out), scenario):
+                log.info("variant in %s: continuing the interrupted run", out)
+                return str(resume(Path(out), **quietly))
+            return str(run(scenario, out=Path(out), overwrite=overwrite, **quietly))
     finally:
         _RUNNING.clear()
+
+
+def resumable(directory: Path, scenario: Scenario) -> bool:
+    """Whether ``directory`` holds an interrupted (or killed) run of exactly this
+    scenario with a checkpoint, which running the comparison again continues."""
+    from nadare.io.checkpoint import checkpoint_time
+    from nadare.scenario.build import resolve
+
+    info = read_run_status(directory)
+    return (
+        info.get("status") in ("interrupted", "ended unexpectedly")
+        and info.get("scenario_sha256") == scenario_hash(resolve(scenario))
+        and checkpoint_time(directory) is not None
+    )
 
 
 def _dask_event_poll(name: str, every_s: float = 1.0) -> Callable[[], str | None]:
