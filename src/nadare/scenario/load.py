@@ -7,16 +7,27 @@ import hashlib
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import tomli_w
 from pydantic import BaseModel, ValidationError
 
-from nadare.scenario.schema import Scenario
+from nadare.scenario.schema import KeyProblem, Scenario
 
 
 class ScenarioError(ValueError):
-    """A scenario that cannot be run; the message names the file and the key."""
+    """A scenario that cannot be run; the message names the file and the key. It is one
+    line: control characters in it (a newline in a file name, say) are escaped."""
+
+    def __init__(self, message: object = "", *args: object) -> None:
+        super().__init__(one_line(str(message)), *args)
+
+
+def one_line(text: str) -> str:
+    """``text`` with its control characters written as escapes (\\n, \\x00, …)."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def builtin_names() -> list[str]:
@@ -32,7 +43,7 @@ def builtin_text(name: str) -> str:
 def _parse_value(text: str) -> Any:
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         return text
 
 
@@ -40,72 +51,201 @@ def _parse_value(text: str) -> Any:
 UNSET = ("none", "null")
 
 
+def _kind(node: Any) -> str:
+    if isinstance(node, bool):
+        return "a boolean"
+    if isinstance(node, int | float):
+        return "a number"
+    if isinstance(node, str):
+        return "a string"
+    return f"a {type(node).__name__}"
+
+
 def apply_overrides(data: dict, overrides: list[str], source: str) -> dict:
     """Set dotted keys (``numerics.spacing_m=0.01``); list items as ``release.0.max_m``;
-    ``key=none`` removes the key (its default applies)."""
+    ``key=none`` removes the key (its default applies). A bad item raises
+    :class:`ScenarioError` naming it."""
     for item in overrides:
+        where = f"{source}: --set {item!r}"
         if "=" not in item:
-            raise ScenarioError(f"--set {item!r}: expected key=value")
+            raise ScenarioError(f"{where}: expected key=value (e.g. numerics.spacing_m=0.01)")
         key, value = item.split("=", 1)
-        parts = key.strip().split(".")
+        key, value = key.strip(), value.strip()
+        parts = key.split(".")
+        if not key:
+            raise ScenarioError(f"{where}: the key before '=' is empty")
+        if any(not p.strip() for p in parts):
+            raise ScenarioError(
+                f"{where}: the key {key!r} has an empty part (keys are dotted names, "
+                "e.g. numerics.spacing_m or release.0.max_m)"
+            )
+        parts = [p.strip() for p in parts]
+        remove = value.lower() in UNSET
         node: Any = data
-        for part in parts[:-1]:
+        for depth, part in enumerate(parts):
+            here = ".".join(parts[:depth]) or "the scenario"
+            last = depth == len(parts) - 1
             if isinstance(node, list):
-                node = node[int(part)]
+                if not part.isdigit():
+                    raise ScenarioError(
+                        f"{where}: {here} is a list of {len(node)} item(s): {part!r} is not "
+                        f"an index (use {here}.0"
+                        + (f" … {here}.{len(node) - 1})" if len(node) > 1 else ")")
+                    )
+                index = int(part)
+                if index >= len(node):
+                    span = f"0–{len(node) - 1}" if node else "none: the list is empty"
+                    raise ScenarioError(
+                        f"{where}: {here} has {len(node)} item(s): index {index} is out of "
+                        f"range ({span})"
+                    )
+                if last:
+                    if remove:
+                        raise ScenarioError(
+                            f"{where}: list items cannot be removed with 'none' "
+                            f"(set the whole list, e.g. {here}=[...])"
+                        )
+                    node[index] = _parse_value(value)
+                else:
+                    node = node[index]
+            elif isinstance(node, dict):
+                if last:
+                    if remove:
+                        node.pop(part, None)
+                    else:
+                        node[part] = _parse_value(value)
+                elif part in node:
+                    node = node[part]
+                elif remove:
+                    break  # nothing there to remove
+                else:
+                    node = node.setdefault(part, {})
             else:
-                node = node.setdefault(part, {})
-        last = parts[-1]
-        if isinstance(node, list):
-            node[int(last)] = _parse_value(value.strip())
-        elif value.strip().lower() in UNSET:
-            node.pop(last, None)
-        else:
-            node[last] = _parse_value(value.strip())
+                raise ScenarioError(
+                    f"{where}: {here} is {_kind(node)} ({node!r}), not a table or a list: "
+                    f"it has no key {part!r}"
+                )
     return data
 
 
-def _fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
-    """Names of the fields valid at ``loc`` (for 'did you mean')."""
-    current: Any = model
-    for part in loc[:-1]:
+def _models_in(tp: Any) -> list[type[BaseModel]]:
+    """The pydantic models inside a field's annotation (through list, Optional, unions)."""
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return [tp]
+    out: list[type[BaseModel]] = []
+    for arg in get_args(tp):
+        out.extend(m for m in _models_in(arg) if m not in out)
+    return out
+
+
+def _tag(model: type[BaseModel]) -> Any:
+    field = model.model_fields.get("kind")
+    return field.default if field is not None else None
+
+
+def _clean_loc(loc: tuple) -> tuple[list, list[type[BaseModel]]]:
+    """An error location as the user's key (without the tags pydantic adds for the
+    ``kind`` of a union) and the models found at its end."""
+    out: list = []
+    models: list[type[BaseModel]] = [Scenario]
+    for part in loc:
         if isinstance(part, int):
+            out.append(part)
             continue
-        field = getattr(current, "model_fields", {}).get(part)
-        if field is None:
-            return []
-        ann = field.annotation
-        args = getattr(ann, "__args__", ()) or (ann,)
-        nxt = next((a for a in args if isinstance(a, type) and issubclass(a, BaseModel)), None)
-        if nxt is None:
-            return []
-        current = nxt
-    return list(getattr(current, "model_fields", {}))
+        if models and all(part not in m.model_fields for m in models):
+            tagged = [m for m in models if _tag(m) == part]
+            if tagged:
+                models = tagged
+                continue
+        field = next((m.model_fields[part] for m in models if part in m.model_fields), None)
+        out.append(part)
+        models = _models_in(field.annotation) if field is not None else []
+    return out, models
+
+
+def _fields_at(loc: tuple) -> list[str]:
+    """Names of the fields valid at ``loc`` (for 'did you mean')."""
+    models = _clean_loc(tuple(loc[:-1]))[1]
+    return [name for m in models for name in m.model_fields]
+
+
+def _show(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+#: At most this many problems are listed in one message.
+MAX_PROBLEMS = 5
 
 
 def _format_error(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"])
-        if e["type"] == "extra_forbidden":
-            known = _fields_at(Scenario, e["loc"])
-            hint = difflib.get_close_matches(str(e["loc"][-1]), known, n=1)
+        loc = _clean_loc(tuple(e["loc"]))[0]
+        key = ".".join(str(x) for x in loc)
+        kind, given = e["type"], e.get("input")
+        problem = (e.get("ctx") or {}).get("error")
+        if kind == "extra_forbidden":
+            hint = difflib.get_close_matches(str(e["loc"][-1]), _fields_at(e["loc"]), n=1)
             extra = f" (did you mean '{hint[0]}'?)" if hint else ""
-            lines.append(f"unknown key '{loc}'{extra}")
-        elif e["type"] == "missing":
-            lines.append(f"missing key '{loc}'")
+            lines.append(f"unknown key '{key}'{extra}")
+            continue
+        if kind == "missing":
+            lines.append(f"missing key '{key}'")
+            continue
+        show = not isinstance(given, dict)
+        if isinstance(problem, KeyProblem):
+            key = ".".join(k for k in (key, problem.key) if k)
+            msg, given, show = problem.message, problem.value, problem.show_value
+        elif kind in ("union_tag_invalid", "union_tag_not_found"):
+            ctx = e.get("ctx") or {}
+            key = ".".join(k for k in (key, str(ctx.get("discriminator", "kind")).strip("'")) if k)
+            at = _clean_loc(tuple(e["loc"]))[1]
+            tags = ", ".join(repr(t) for t in (_tag(m) for m in at) if t is not None)
+            msg = f"must be one of {ctx.get('expected_tags') or tags}"
+            if kind == "union_tag_not_found":
+                lines.append(f"missing key '{key}' ({msg})")
+                continue
+            given, show = ctx.get("tag"), True
+        elif kind in ("model_type", "model_attributes_type", "dict_type"):
+            msg = "must be a table ([section] or {key = value, …})"
         else:
-            where = f"'{loc}'" if loc else "scenario"
-            lines.append(f"{where}: {e['msg']} (got {e.get('input')!r})")
+            msg = e["msg"]
+            for prefix in ("Value error, ", "Assertion failed, "):
+                msg = msg.removeprefix(prefix)
+        where = f"'{key}'" if key else "scenario"
+        got = _show(given) if show else "a table" if isinstance(given, dict) else None
+        lines.append(f"{where}: {msg}" + (f" (got {got})" if got else ""))
+    if len(lines) > MAX_PROBLEMS:
+        lines = lines[:MAX_PROBLEMS] + [f"and {len(lines) - MAX_PROBLEMS} more"]
     return f"{source}: " + "; ".join(lines)
 
 
+def _read_text(path: Path) -> str:
+    """A scenario file's text: UTF-8 (a byte-order mark is allowed)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ScenarioError(
+            f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start} "
+            f"(line {line}, column {column}); save the file as UTF-8"
+        ) from None
+
+
 def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:
-    """A validated :class:`Scenario` from a built-in name or a TOML file path."""
+    """A validated :class:`Scenario` from a built-in name or a TOML file path; the input
+    files it names must exist."""
     name_or_path = str(name_or_path)
     path = Path(name_or_path)
-    if path.is_file():
+    if _file_problem(path) is None:
         source = str(path)
-        text = path.read_text()
+        text = _read_text(path)
     elif name_or_path in builtin_names():
         source = f"built-in scenario '{name_or_path}'"
         text = builtin_text(name_or_path)
@@ -118,13 +258,21 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML: nested too deeply") from None
     data = apply_overrides(data, overrides or [], source)
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(_format_error(exc, source)) from None
-    base = path.parent if path.is_file() else Path(str(resources.files("nadare.scenario")))
-    return _absolute_paths(scenario, base / "builtin" if not path.is_file() else base)
+    for key, value in input_files(scenario):
+        if "\x00" in value:
+            raise ScenarioError(f"{source}: '{key}': a file name cannot hold a NUL character")
+    is_file = _file_problem(path) is None
+    base = path.parent if is_file else Path(str(resources.files("nadare.scenario")))
+    scenario = _absolute_paths(scenario, base if is_file else base / "builtin")
+    check_input_files(scenario, source)
+    return scenario
 
 
 #: Scenario fields that name files; relative paths are relative to the scenario file.
@@ -145,6 +293,42 @@ def _absolute_paths(model: BaseModel, base: Path) -> BaseModel:
                 if isinstance(item, BaseModel):
                     _absolute_paths(item, base)
     return model
+
+
+def input_files(model: BaseModel, prefix: str = "") -> list[tuple[str, str]]:
+    """(dotted key, path) of every input file the scenario names."""
+    out = []
+    for name in type(model).model_fields:
+        value = getattr(model, name)
+        key = f"{prefix}{name}"
+        if name in PATH_FIELDS and isinstance(value, str):
+            out.append((key, value))
+        elif isinstance(value, BaseModel):
+            out.extend(input_files(value, f"{key}."))
+        elif isinstance(value, list):
+            for i, item in enumerate(value):
+                if isinstance(item, BaseModel):
+                    out.extend(input_files(item, f"{key}.{i}."))
+    return out
+
+
+def _file_problem(path: Path) -> str | None:
+    """Why ``path`` is not a readable file (None when it is one)."""
+    try:
+        if path.is_file():
+            return None
+        return "is a directory, not a file" if path.is_dir() else "no such file"
+    except OSError as exc:  # e.g. a name too long for the file system
+        return f"cannot be used as a file name ({exc.strerror or exc})"
+
+
+def check_input_files(scenario: Scenario, source: str) -> None:
+    """Every input file (DEM, release / erodible / dam files, path file) must exist."""
+    for key, value in input_files(scenario):
+        problem = _file_problem(Path(value))
+        if problem is not None:
+            shown = value if len(value) <= 200 else value[:199] + "…"
+            raise ScenarioError(f"{source}: '{key}': {problem}: {shown}")
 
 
 def resolved_toml(scenario: Scenario) -> str:

@@ -1,21 +1,152 @@
 """Pydantic schema of a scenario file (TOML). Units are in the key names (SI).
 
-Unknown keys are rejected. Physics checks that need more than one field live in the
-builder (scenario/build.py), which names the key it rejects.
+Unknown keys are rejected; numbers must be finite, and booleans or strings are not
+numbers (an integer may be given for a float). Shapes of coordinate lists are checked
+here; physics checks that need more than one field live in the builder
+(scenario/build.py), which names the key it rejects.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+import math
+import re
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
+
+class KeyProblem(ValueError):
+    """A check of a model validator that concerns one key (dotted, relative to the model
+    that raises it): load.py prefixes the model's own place in the file, so the message
+    names the full key, e.g. ``release.0.max_m``."""
+
+    def __init__(self, key: str, message: str, value: Any = None, show_value: bool = True):
+        super().__init__(message)
+        self.key, self.message, self.value, self.show_value = key, message, value, show_value
+
+
+def _integer(value: Any) -> Any:
+    """Integers may be written as 1e6 (a whole float), not as true or "3"."""
+    if isinstance(value, bool | str | bytes):
+        raise PydanticCustomError("int_type", "Input should be a valid integer")
+    return value
+
+
+#: An integer (lax: 1e6 is accepted as 1000000), never a boolean or a string.
+Int = Annotated[int, Field(strict=False), BeforeValidator(_integer)]
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 
+#: Letters (any script), digits, "_", "." and "-": one path component (results/<name>).
+_NAME = re.compile(r"[\w.-]+")
+NAME_RULE = "letters, digits, '_', '.' and '-', not starting with '-', not '.' or '..'"
+MAX_NAME = 100
+#: More steps than this (end_time_s / max_dt_s) is a run that never ends.
+MAX_STEPS = 1e12
+
+
+def _safe_name(value: str) -> str:
+    """A name that is a single safe path component (results go to results/<name>)."""
+    if value in ("", ".", "..") or value.startswith("-") or len(value) > MAX_NAME:
+        raise ValueError(f"must be a single path component of 1–{MAX_NAME} {NAME_RULE}")
+    if not _NAME.fullmatch(value):
+        bad = next(c for c in value if not _NAME.fullmatch(c))
+        raise ValueError(f"{bad!r} is not allowed in a name: use {NAME_RULE}")
+    return value
+
+
+SafeName = Annotated[str, AfterValidator(_safe_name)]
+
+
+def _points(
+    value: list[list[float]] | None,
+    point: str,
+    sizes: tuple[int, ...] = (2,),
+    at_least: int = 2,
+    exactly: int | None = None,
+    distinct: bool = False,
+) -> list[list[float]] | None:
+    """Check a list of points: each of len in ``sizes`` (all the same), how many."""
+    if value is None:
+        return value
+    what = f"a list of {point} points"
+    if exactly is not None and len(value) != exactly:
+        raise ValueError(f"must be {what} with exactly {exactly} points, got {len(value)}")
+    if len(value) < at_least:
+        raise ValueError(f"must be {what} with at least {at_least}, got {len(value)}")
+    for i, p in enumerate(value):
+        if len(p) not in sizes:
+            raise ValueError(f"must be {what}: point {i} has {len(p)} values")
+    if len({len(p) for p in value}) > 1:
+        raise ValueError(f"must be {what}: every point needs the same number of values")
+    if distinct:
+        for i in range(1, len(value)):
+            if value[i][:2] == value[i - 1][:2]:
+                raise ValueError(f"must be {what}: points {i - 1} and {i} coincide in plan")
+    return value
+
+
+def _interval(value: list[float] | None, form: str = "[a, b]") -> list[float] | None:
+    if value is not None and (len(value) != 2 or not value[1] > value[0]):
+        raise ValueError(f"must be {form} with {form[-2]} > {form[1]}")
+    return value
+
+
+def _pair(value: list[float] | None) -> list[float] | None:
+    if value is not None and len(value) != 2:
+        raise ValueError("must be [x, y] (2 values)")
+    return value
+
+
+def _axes(value: list[float]) -> list[float]:
+    if len(value) not in (2, 3):
+        raise ValueError("must have 2 values (2D) or 3 (3D)")
+    return value
+
+
+#: Lengths and coordinates (keys ending in _m) must lie within ±MAX_LENGTH m: the
+#: Earth is 4e7 m around, and squares of such numbers stay far from overflowing.
+MAX_LENGTH = 1e9
+
+
+def _too_long(value: Any) -> int | None:
+    """Index path (-1: the value itself) of the first number beyond MAX_LENGTH."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return -1 if abs(value) > MAX_LENGTH else None
+    if isinstance(value, list):
+        for i, v in enumerate(value):
+            if _too_long(v) is not None:
+                return i
+    return None
+
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(
+        extra="forbid", validate_assignment=True, strict=True, allow_inf_nan=False
+    )
+
+    @model_validator(mode="after")
+    def _lengths(self) -> Strict:
+        for name in type(self).model_fields:
+            if name.endswith("_m"):
+                value = getattr(self, name)
+                at = _too_long(value)
+                if at is not None:
+                    raise KeyProblem(
+                        name if at < 0 else f"{name}.{at}",
+                        f"must lie within ±{MAX_LENGTH:.0e} m (a length or coordinate)",
+                        value if at < 0 else value[at],
+                    )
+        return self
 
 
 class Material(Strict):
@@ -50,6 +181,8 @@ class Tank(Strict):
     kind: Literal["tank"] = "tank"
     size_m: list[Positive]
 
+    _size = field_validator("size_m")(_axes)
+
 
 class ChannelDomain(Strict):
     """A channel [0, size_m] periodic along ``periodic``, floor at z = 0, optional lid."""
@@ -59,6 +192,8 @@ class ChannelDomain(Strict):
     periodic: list[Literal["x", "y"]] = ["x"]
     lid: bool = False
     incline_deg: Annotated[float, Field(ge=0, le=90)] = 0.0
+
+    _size = field_validator("size_m")(_axes)
 
 
 class PlaneSurface(Strict):
@@ -80,6 +215,23 @@ class RunoutSurface(Strict):
     runout_length_m: Positive
     transition_radius_m: NonNegative = 0.0
     width_m: NonNegative = 0.0
+
+    @model_validator(mode="after")
+    def _fillet(self) -> RunoutSurface:
+        """The transition arc (tangent length T = R tan(θ/2)) must fit on the slope and on
+        the runout (geometry/terrain.py PlaneToRunout)."""
+        theta = math.radians(self.slope_deg)
+        tangent = self.transition_radius_m * math.tan(theta / 2)
+        if tangent * math.cos(theta) > self.slope_length_m or tangent > self.runout_length_m:
+            raise KeyProblem(
+                "transition_radius_m",
+                f"is too large: its arc (tangent length {tangent:.4g} m) must fit on the "
+                f"slope (slope_length_m = {self.slope_length_m} m, horizontally "
+                f"{tangent * math.cos(theta):.4g} m needed) and on the runout "
+                f"(runout_length_m = {self.runout_length_m} m)",
+                self.transition_radius_m,
+            )
+        return self
 
 
 class GullySurface(RunoutSurface):
@@ -106,20 +258,17 @@ class DemSurface(Strict):
     file or its .prj; crop_m = [xmin, ymin, xmax, ymax] in the DEM's CRS."""
 
     kind: Literal["dem"] = "dem"
-    path: str
+    path: Annotated[str, Field(min_length=1)]
     crop_m: list[float] | None = None
 
-    @model_validator(mode="after")
-    def _crop(self) -> DemSurface:
-        if self.crop_m is not None and (
-            len(self.crop_m) != 4
-            or self.crop_m[2] <= self.crop_m[0]
-            or self.crop_m[3] <= self.crop_m[1]
+    @field_validator("crop_m")
+    @classmethod
+    def _crop(cls, value: list[float] | None) -> list[float] | None:
+        if value is not None and (
+            len(value) != 4 or not value[2] > value[0] or not value[3] > value[1]
         ):
-            raise ValueError(
-                "crop_m must be [xmin, ymin, xmax, ymax] with xmax > xmin, ymax > ymin"
-            )
-        return self
+            raise ValueError("must be [xmin, ymin, xmax, ymax] with xmax > xmin, ymax > ymin")
+        return value
 
 
 Surfaces = Annotated[
@@ -135,7 +284,7 @@ class TerrainDomain(Strict):
     kind: Literal["terrain"] = "terrain"
     surface: Surfaces
     periodic: list[Literal["y"]] = []
-    tile_cells: Annotated[int, Field(ge=2, le=64)] = 8
+    tile_cells: Annotated[Int, Field(ge=2, le=64)] = 8
 
 
 class BoxRelease(Strict):
@@ -145,13 +294,23 @@ class BoxRelease(Strict):
     min_m: list[float]
     max_m: list[float]
 
+    _corners = field_validator("min_m", "max_m")(_axes)
+
     @model_validator(mode="after")
     def _ordered(self) -> BoxRelease:
         if len(self.min_m) != len(self.max_m):
-            raise ValueError("min_m and max_m must have the same length")
-        for a, b in zip(self.min_m, self.max_m, strict=True):
+            raise KeyProblem(
+                "max_m",
+                f"has {len(self.max_m)} values but min_m has {len(self.min_m)}",
+                self.max_m,
+            )
+        for k, (a, b) in enumerate(zip(self.min_m, self.max_m, strict=True)):
             if not b > a:
-                raise ValueError("each max_m must be greater than the min_m on its axis")
+                raise KeyProblem(
+                    "max_m",
+                    f"must be greater than min_m on every axis (axis {k}: {b} <= {a})",
+                    self.max_m,
+                )
         return self
 
 
@@ -163,6 +322,8 @@ class CylinderRelease(Strict):
     radius_m: Positive
     height_m: Positive
     base_m: float = 0.0
+
+    _center = field_validator("center_m")(_pair)
 
 
 class LayerRelease(Strict):
@@ -176,16 +337,33 @@ class LayerRelease(Strict):
     x_m: list[float] | None = None
     y_m: list[float] | None = None
     coordinates_m: list[list[float]] | None = None
-    file: str | None = None
+    file: Annotated[str, Field(min_length=1)] | None = None
     thickness_attribute: str = "thickness"
+
+    @field_validator("x_m", "y_m")
+    @classmethod
+    def _interval(cls, value: list[float] | None, info) -> list[float] | None:
+        return _interval(value, "[a, b]" if info.field_name == "x_m" else "[c, d]")
+
+    @field_validator("coordinates_m")
+    @classmethod
+    def _polygon(cls, value: list[list[float]] | None) -> list[list[float]] | None:
+        return _points(value, "[x, y] (or [x, y, z])", (2, 3), at_least=3)
 
     @model_validator(mode="after")
     def _one_shape(self) -> LayerRelease:
         given = [k for k in ("x_m", "coordinates_m", "file") if getattr(self, k) is not None]
         if len(given) != 1:
-            raise ValueError("give exactly one of x_m, coordinates_m or file")
+            raise KeyProblem(
+                "x_m" if not given else given[-1],
+                "give exactly one of x_m, coordinates_m or file"
+                + (f" (given: {', '.join(given)})" if given else ""),
+                show_value=False,
+            )
+        if self.y_m is not None and self.x_m is None:
+            raise KeyProblem("y_m", "goes with x_m (the release is x_m × y_m)", self.y_m)
         if self.file is None and self.thickness_m is None:
-            raise ValueError("thickness_m is needed without a file")
+            raise KeyProblem("thickness_m", "is needed without a file", show_value=False)
         return self
 
 
@@ -204,9 +382,11 @@ class PileStructure(Strict):
     end_m: list[float] | None = None
     center_m: list[float] | None = None
     direction_deg: float = 90.0
-    count: Annotated[int, Field(ge=1)] | None = None
+    count: Annotated[Int, Field(ge=1)] | None = None
     gap_m: NonNegative | None = None
     porosity: Annotated[float, Field(ge=0, lt=1)] | None = None
+
+    _plan = field_validator("start_m", "end_m", "center_m")(_pair)
 
 
 class DamStructure(Strict):
@@ -218,9 +398,14 @@ class DamStructure(Strict):
     name: str
     enabled: bool = True
     crest_m: list[list[float]] | None = None
-    file: str | None = None
+    file: Annotated[str, Field(min_length=1)] | None = None
     height_m: Positive | None = None
     slope_deg: Annotated[float, Field(gt=0, lt=90)] = 60.0
+
+    @field_validator("crest_m")
+    @classmethod
+    def _crest(cls, value: list[list[float]] | None) -> list[list[float]] | None:
+        return _points(value, "[x, y] (or [x, y, z])", (2, 3), distinct=True)
 
 
 class WallStructure(Strict):
@@ -234,6 +419,11 @@ class WallStructure(Strict):
     height_m: Positive
     side: Literal["left", "right"] = "left"
 
+    @field_validator("line_m")
+    @classmethod
+    def _line(cls, value: list[list[float]]) -> list[list[float]]:
+        return _points(value, "[x, y]", distinct=True)
+
 
 Structures = Annotated[PileStructure | DamStructure | WallStructure, Field(discriminator="kind")]
 
@@ -246,6 +436,11 @@ class Gate(Strict):
     line_m: list[list[float]] | None = None
     x_m: float | None = None
 
+    @field_validator("line_m")
+    @classmethod
+    def _line(cls, value: list[list[float]] | None) -> list[list[float]] | None:
+        return _points(value, "[x, y]", exactly=2, distinct=True)
+
 
 class Erodible(Strict):
     """Snow cover that can be entrained (SPEC §3): thickness_m over the terrain, or only
@@ -253,8 +448,18 @@ class Erodible(Strict):
 
     thickness_m: Positive = 0.25
     coordinates_m: list[list[float]] | None = None
-    file: str | None = None
+    file: Annotated[str, Field(min_length=1)] | None = None
     x_m: list[float] | None = None
+
+    @field_validator("coordinates_m")
+    @classmethod
+    def _polygon(cls, value: list[list[float]] | None) -> list[list[float]] | None:
+        return _points(value, "[x, y] (or [x, y, z])", (2, 3), at_least=3)
+
+    @field_validator("x_m")
+    @classmethod
+    def _interval(cls, value: list[float] | None) -> list[float] | None:
+        return _interval(value)
 
 
 class ErosionModel(Strict):
@@ -277,14 +482,14 @@ class Stop(Strict):
     not_before_s."""
 
     kinetic_energy_fraction: Annotated[float, Field(gt=0, lt=1)] | None = None
-    min_flowing: Annotated[int, Field(ge=0)] | None = None
+    min_flowing: Annotated[Int, Field(ge=0)] | None = None
     not_before_s: NonNegative = 0.0
 
 
 class Variant(Strict):
     """One design of a comparison: a name and ``--set``-style overrides ("key=value")."""
 
-    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")]
+    name: SafeName
     set: list[str] = []
     description: str = ""
 
@@ -297,19 +502,19 @@ class Numerics(Strict):
     courant: Annotated[float, Field(gt=0, le=1)] = 0.2
     max_dt_s: Positive = 1.0e-3
     min_dt_s: Positive = 1.0e-8
-    gravity_m_s2: float = 9.81
+    gravity_m_s2: Positive = 9.81
     re_density: Annotated[float, Field(gt=1, le=5)] = 2.1
     re_laplacian: Annotated[float, Field(gt=1, le=6)] | None = Field(
         default=None, description="default 4.0 in 2D, 3.1 in 3D (SPEC §4)"
     )
-    wall_layers: Annotated[int, Field(ge=1, le=4)] = 2
+    wall_layers: Annotated[Int, Field(ge=1, le=4)] = 2
     neighbor_skin: NonNegative = 0.1
     surface_beta: Annotated[float, Field(gt=0, lt=1)] = 0.97
     surface_count_beta: Annotated[float, Field(ge=0, le=1)] = 0.8
     pressure_source: Literal["mixed", "density"] = "mixed"
     projection: Literal["standard", "incremental"] = "standard"
     shear_rate_velocity: Literal["corrected", "predicted"] = "corrected"
-    coupling_iterations: Annotated[int, Field(ge=1, le=100)] = 1
+    coupling_iterations: Annotated[Int, Field(ge=1, le=100)] = 1
     coupling_tolerance: Annotated[float, Field(gt=0, lt=1)] = 0.01
     surface_pressure: Literal["zero", "viscous"] = "zero"
     wall_surface: Literal["excluded", "dirichlet"] = "excluded"
@@ -324,7 +529,13 @@ class Numerics(Strict):
     viscous_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
     wall_mirror_beta_max: NonNegative = 6.0
     pressure_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
-    pressure_max_iterations: Annotated[int, Field(ge=1)] = 5000
+    pressure_max_iterations: Annotated[Int, Field(ge=1)] = 5000
+    on_unconverged: Literal["fail", "warn"] = Field(
+        default="fail",
+        description="a pressure solve that does not reach pressure_tolerance within "
+        "pressure_max_iterations: fail the run at that step, or go on and list it in "
+        "run.json warnings (docs/reliability.md)",
+    )
     wall_viscosity: Literal["constant", "fluid"] = Field(
         default="constant",
         description="fluid–wall pairs of the viscous term: constant — "
@@ -334,12 +545,27 @@ class Numerics(Strict):
     clip_negative_pressure: bool = True
     collision_distance: Annotated[float, Field(ge=0, lt=1)] = 0.8
     collision_restitution: Annotated[float, Field(ge=0, le=1)] = 0.2
-    reorder_every: Annotated[int, Field(ge=0)] = 50
+    reorder_every: Annotated[Int, Field(ge=0)] = 50
     fail_courant: Positive = 1.0
     fail_speed_m_s: Positive | None = Field(
         default=None, description="speed that counts as a blow-up; default 10 √(2 g Δz_domain)"
     )
     diffusion_number: Positive = 0.1
+
+    @model_validator(mode="after")
+    def _time(self) -> Numerics:
+        if self.min_dt_s > self.max_dt_s:
+            raise KeyProblem(
+                "min_dt_s", f"must not exceed max_dt_s = {self.max_dt_s} s", self.min_dt_s
+            )
+        if self.end_time_s / self.max_dt_s > MAX_STEPS:
+            raise KeyProblem(
+                "end_time_s",
+                f"is more than {MAX_STEPS:.0e} steps of max_dt_s = {self.max_dt_s} s: "
+                "the run would never end",
+                self.end_time_s,
+            )
+        return self
 
 
 class Output(Strict):
@@ -350,7 +576,7 @@ class Output(Strict):
     checkpoint_interval_s: Positive | None = None
     figures: bool = True
     flow_axis: Literal["x", "y"] = "x"
-    front_min_fluid_neighbors: Annotated[int, Field(ge=0)] = 3
+    front_min_fluid_neighbors: Annotated[Int, Field(ge=0)] = 3
     raster_cell_m: Positive | None = Field(
         default=None,
         description="grid of the peak-field rasters for analytic terrain; "
@@ -362,18 +588,26 @@ class Output(Strict):
         description="path line for the front position (plan); default: the "
         "x axis through the release (analytic) or the steepest descent from the release (DEM)",
     )
-    path_file: str | None = None
+    path_file: Annotated[str, Field(min_length=1)] | None = None
     pressure_levels_kpa: list[Positive] = [1.0, 10.0, 30.0]
     thickness_levels_m: list[Positive] = [0.1, 0.5, 1.0]
     speed_levels_m_s: list[Positive] = [1.0, 5.0, 10.0]
 
+    @field_validator("path_m")
+    @classmethod
+    def _path(cls, value: list[list[float]] | None) -> list[list[float]] | None:
+        value = _points(value, "[x, y]")
+        if value is not None and all(p == value[0] for p in value):
+            raise ValueError("must be a list of [x, y] points, not all the same point")
+        return value
+
 
 class Limits(Strict):
-    max_particles: Annotated[int, Field(ge=1)] = 2_000_000
+    max_particles: Annotated[Int, Field(ge=1)] = 2_000_000
 
 
 class Scenario(Strict):
-    name: str
+    name: SafeName
     description: str = ""
     dimension: Literal[2, 3]
     material: Material = Material()
@@ -397,58 +631,107 @@ class Scenario(Strict):
     @model_validator(mode="after")
     def _dimensions(self) -> Scenario:
         d = self.dimension
+        seen: dict[str, int] = {}
+        for i, v in enumerate(self.variants):
+            if v.name in seen:
+                raise KeyProblem(
+                    f"variants.{i}.name",
+                    f"variants {seen[v.name]} and {i} are both named {v.name!r} "
+                    "(each variant gets its own results directory OUT/<name>)",
+                    v.name,
+                )
+            seen[v.name] = i
         if self.domain.kind == "terrain":
             return self._terrain_dimensions()
         for name in ("structures", "gates", "erodible"):
             if getattr(self, name):
-                raise ValueError(f"{name} need domain.kind = 'terrain'")
+                raise KeyProblem(
+                    name,
+                    f"needs domain.kind = 'terrain' (domain.kind = {self.domain.kind!r})",
+                    show_value=False,
+                )
         if len(self.domain.size_m) != d:
-            raise ValueError(
-                f"domain.size_m has {len(self.domain.size_m)} values; dimension = {d} needs {d}"
+            raise KeyProblem(
+                "domain.size_m",
+                f"has {len(self.domain.size_m)} values; dimension = {d} needs {d}",
+                self.domain.size_m,
             )
         for i, r in enumerate(self.release):
             if r.kind == "cylinder":
-                if d != 3 or len(r.center_m) != 2:
-                    raise ValueError(
-                        f"release[{i}]: a cylinder needs dimension = 3 and center_m = [x, y]"
+                if d != 3:
+                    raise KeyProblem(
+                        f"release.{i}.kind",
+                        "a cylinder release needs dimension = 3",
+                        r.kind,
                     )
                 continue
+            if r.kind == "layer":
+                raise KeyProblem(
+                    f"release.{i}.kind",
+                    "a layer release needs domain.kind = 'terrain' (use a box in a "
+                    f"{self.domain.kind})",
+                    r.kind,
+                )
             if len(r.min_m) != d:
-                raise ValueError(
-                    f"release[{i}].min_m has {len(r.min_m)} values; dimension = {d} needs {d}"
+                raise KeyProblem(
+                    f"release.{i}.min_m",
+                    f"has {len(r.min_m)} values; dimension = {d} needs {d}",
+                    r.min_m,
                 )
         if d == 2 and self.output.flow_axis == "y":
-            raise ValueError("output.flow_axis = 'y' needs dimension = 3")
+            raise KeyProblem("output.flow_axis", "'y' needs dimension = 3", "y")
+        if self.domain.kind == "channel" and d == 2 and "y" in self.domain.periodic:
+            raise KeyProblem("domain.periodic", "'y' needs dimension = 3", self.domain.periodic)
         return self
 
     def _terrain_dimensions(self) -> Scenario:
         d = self.dimension
         surf = self.domain.surface
         if d == 3 and surf.kind != "dem" and surf.width_m <= 0:
-            raise ValueError("domain.surface.width_m must be > 0 in 3D")
+            raise KeyProblem("domain.surface.width_m", "must be > 0 in 3D", surf.width_m)
+        if d == 2 and surf.kind == "dem":
+            raise KeyProblem("domain.surface.kind", "'dem' needs dimension = 3", surf.kind)
         if d == 2 and self.domain.periodic:
-            raise ValueError("domain.periodic needs dimension = 3")
+            raise KeyProblem("domain.periodic", "needs dimension = 3", self.domain.periodic)
         for i, r in enumerate(self.release):
             if r.kind == "cylinder":
-                raise ValueError(f"release[{i}]: a cylinder release needs a tank or channel")
+                raise KeyProblem(
+                    f"release.{i}.kind", "a cylinder release needs a tank or channel", r.kind
+                )
             if r.kind == "box" and len(r.min_m) != d:
-                raise ValueError(f"release[{i}].min_m needs {d} values")
+                raise KeyProblem(
+                    f"release.{i}.min_m",
+                    f"has {len(r.min_m)} values; dimension = {d} needs {d}",
+                    r.min_m,
+                )
             if r.kind == "layer":
                 if d == 2 and r.x_m is None:
-                    raise ValueError(f"release[{i}]: a 2D layer release needs x_m = [a, b]")
-                if r.x_m is not None and (len(r.x_m) != 2 or r.x_m[1] <= r.x_m[0]):
-                    raise ValueError(f"release[{i}].x_m must be [a, b] with b > a")
-                if d == 3 and r.x_m is not None and (r.y_m is None or len(r.y_m) != 2):
-                    raise ValueError(f"release[{i}]: in 3D x_m needs y_m = [c, d]")
+                    raise KeyProblem(
+                        f"release.{i}.x_m",
+                        "a 2D layer release needs x_m = [a, b]",
+                        show_value=False,
+                    )
+                if d == 3 and r.x_m is not None and r.y_m is None:
+                    raise KeyProblem(
+                        f"release.{i}.y_m", "in 3D x_m needs y_m = [c, d]", show_value=False
+                    )
         for i, st in enumerate(self.structures):
             if d == 2:
-                raise ValueError(f"structures[{i}] ({st.name}): structures need dimension = 3")
+                raise KeyProblem(
+                    f"structures.{i}",
+                    f"({st.name}): structures need dimension = 3",
+                    show_value=False,
+                )
         for i, g in enumerate(self.gates):
             if d == 2 and g.x_m is None:
-                raise ValueError(f"gates[{i}] ({g.name}): a 2D gate needs x_m")
-            if d == 3 and (g.line_m is None or len(g.line_m) != 2):
-                raise ValueError(
-                    f"gates[{i}] ({g.name}): a 3D gate needs line_m = [[x, y], [x, y]]"
+                raise KeyProblem(
+                    f"gates.{i}.x_m", f"({g.name}): a 2D gate needs x_m", show_value=False
+                )
+            if d == 3 and g.line_m is None:
+                raise KeyProblem(
+                    f"gates.{i}.line_m",
+                    f"({g.name}): a 3D gate needs line_m = [[x, y], [x, y]]",
+                    show_value=False,
                 )
         return self
 
