@@ -1,12 +1,20 @@
 """Build the objects of a run from a validated :class:`Scenario`.
 
 Physics checks that need the geometry (empty release, release outside the tank,
-too many particles) are made here and name the scenario key they concern.
+too many particles) are made here and name the scenario key they concern;
+:func:`check_scenario` runs every one of them (``nadare validate`` and ``nadare run``,
+before a results directory is touched). The sizes are estimated from the geometry and
+checked against limits.max_particles and the memory available before any lattice array
+is made (:func:`check_size`).
 """
 
 from __future__ import annotations
 
+import math
+import os
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -19,7 +27,14 @@ from nadare.physics.erosion import ErosionDeposition
 from nadare.physics.rheology import RHEOLOGIES
 from nadare.scenario.load import ScenarioError
 from nadare.scenario.schema import Scenario
-from nadare.scenario.terrain import TerrainGeometry, build_terrain
+from nadare.scenario.terrain import (
+    SizePart,
+    TerrainGeometry,
+    axis_count,
+    build_terrain,
+    check_periodic_width,
+    whole_multiple,
+)
 from nadare.state import Kind, Particles
 from nadare.step.semi_implicit import SemiImplicitStep, StepSettings
 
@@ -41,9 +56,14 @@ def resolve(scenario: Scenario) -> Scenario:
         s.material.wall_viscosity_m2_s = PAPER_WALL_VISCOSITY if snow else s.material.viscosity_m2_s
     if s.numerics.fail_speed_m_s is None:
         drop = max(_domain_drop(s), s.numerics.spacing_m)
-        s.numerics.fail_speed_m_s = float(10.0 * np.sqrt(2 * abs(s.numerics.gravity_m_s2) * drop))
+        with np.errstate(over="ignore"):
+            speed = float(10.0 * np.sqrt(2 * abs(s.numerics.gravity_m_s2) * drop))
+        # A domain so tall that the speed overflows is refused by the size checks; the
+        # derived default itself must not be what fails.
+        s.numerics.fail_speed_m_s = speed if math.isfinite(speed) else sys.float_info.max
     if s.output.checkpoint_interval_s is None:
-        s.output.checkpoint_interval_s = s.numerics.end_time_s / 4.0
+        every = s.numerics.end_time_s / 4.0
+        s.output.checkpoint_interval_s = every if every > 0 else s.numerics.end_time_s
     return s
 
 
@@ -55,9 +75,10 @@ def _domain_drop(s: Scenario) -> float:
     if surf.kind == "plane":
         return surf.length_m * np.tan(np.radians(surf.slope_deg))
     if surf.kind in ("plane-runout", "gully"):
-        return surf.slope_length_m * np.tan(np.radians(surf.slope_deg)) + getattr(
-            surf, "bank_height_m", 0.0
-        )
+        with np.errstate(over="ignore"):
+            return surf.slope_length_m * np.tan(np.radians(surf.slope_deg)) + getattr(
+                surf, "bank_height_m", 0.0
+            )
     if surf.kind == "parabola":
         return surf.drop_m
     return 3000.0  # a DEM: a mountain's height
@@ -90,8 +111,7 @@ def build_walls(s: Scenario) -> WallSource:
     periodic = tuple(sorted({AXES[a] for a in s.domain.periodic}))
     l0 = s.numerics.spacing_m
     for k in periodic:
-        cells = size[k] / l0
-        if abs(cells - round(cells)) > 1e-6:
+        if not whole_multiple(float(size[k]), l0):
             raise ScenarioError(
                 f"domain.size_m[{k}] = {size[k]} m is periodic but not a whole multiple of "
                 f"numerics.spacing_m = {l0} m"
@@ -125,10 +145,14 @@ def release_box(region) -> tuple[np.ndarray, np.ndarray]:
 
 
 def build_geometry(s: Scenario) -> Geometry:
-    """Lattice-filled release and wall particles, with the lattice reference values."""
+    """Lattice-filled release and wall particles, with the lattice reference values.
+
+    Before any lattice array is made the particle count and the memory are estimated
+    from the geometry and checked (:func:`check_size`): a scenario too big for
+    limits.max_particles or for this machine's memory fails with a message, not a
+    MemoryError; the exact count is checked once the geometry is built."""
     l0 = s.numerics.spacing_m
-    ref = reference_values(l0, s.dimension, s.numerics.re_density * l0, s.re_laplacian * l0)
-    layers = wall_layer_count(l0, ref.re_density, ref.re_laplacian)
+    layers = wall_layer_count(l0, s.numerics.re_density * l0, s.re_laplacian * l0)
     if s.numerics.wall_layers > layers:
         raise ScenarioError(
             f"numerics.wall_layers = {s.numerics.wall_layers} exceeds the "
@@ -136,20 +160,23 @@ def build_geometry(s: Scenario) -> Geometry:
         )
     if s.domain.kind == "terrain":
         radius = max(s.numerics.re_density, s.re_laplacian) + s.numerics.neighbor_skin
-        terrain = build_terrain(s, layers, (radius + 2.0) * l0)
-        return Geometry(
+        terrain = build_terrain(
+            s, layers, (radius + 2.0) * l0, check=lambda parts: check_size(s, parts)
+        )
+        geo = Geometry(
             terrain,
             terrain.fluid,
             terrain.static,
             terrain.static_kind,
             terrain.static_depth,
-            ref,
+            _reference(s),
             layers,
             terrain.static_structure,
             terrain,
         )
+        count_particles(s, geo)  # the terrain tiles it makes are cached for the run
+        return geo
     tank = build_walls(s)
-    blocks = []
     for i, region in enumerate(s.release):
         lo, hi = release_box(region)
         inner_hi = tank.size
@@ -162,6 +189,10 @@ def build_geometry(s: Scenario) -> Geometry:
                 f"release[{i}]: {lo.tolist()}–{hi.tolist()} m is not inside the tank "
                 f"[0, {s.domain.size_m}] m (domain.size_m)"
             )
+    check_size(s, tank_size(s, tank, layers))
+    blocks = []
+    for i, region in enumerate(s.release):
+        lo, hi = release_box(region)
         pts = lattice_points(lo, hi, l0)
         if region.kind == "cylinder":
             centre = np.asarray(region.center_m)
@@ -174,12 +205,162 @@ def build_geometry(s: Scenario) -> Geometry:
         blocks.append(pts)
     fluid = np.unique(np.concatenate(blocks), axis=0)
     wall, wall_kind, wall_depth = tank.wall_particles(l0, layers, s.numerics.wall_layers)
-    return Geometry(tank, fluid, wall, wall_kind, wall_depth, ref, layers)
+    geo = Geometry(tank, fluid, wall, wall_kind, wall_depth, _reference(s), layers)
+    count_particles(s, geo)
+    return geo
 
 
-def estimate(s: Scenario) -> dict:
+def _reference(s: Scenario) -> ReferenceValues:
+    """The lattice reference values (n0, λ, …); a spacing so extreme that their sums
+    overflow or underflow is refused (the size checks refuse most such scenarios first)."""
+    l0 = s.numerics.spacing_m
+    with np.errstate(all="ignore"):
+        ref = reference_values(l0, s.dimension, s.numerics.re_density * l0, s.re_laplacian * l0)
+    sums = (ref.n0_density, ref.n0_laplacian, ref.lambda_laplacian, ref.stress_moment)
+    if not all(math.isfinite(v) for v in sums) or not ref.lambda_laplacian > 0:
+        raise ScenarioError(
+            f"numerics.spacing_m = {l0} m is too extreme for the kernel sums (n0, λ) to be "
+            "computed in floating point"
+        )
+    return ref
+
+
+def _box_count(lo, hi, spacing: float) -> float:
+    """Lattice points in [lo, hi) (a float: may be huge or inf, never allocated)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        counts = [axis_count(a, b, spacing) for a, b in zip(lo, hi, strict=True)]
+        return 0.0 if 0.0 in counts else float(np.prod(counts))
+
+
+def tank_size(s: Scenario, tank: WallSource, layers: int) -> list[SizePart]:
+    """What building a tank or channel run allocates, estimated without allocating:
+    the release blocks (their bounding box is filled, then cut) and the wall box (the
+    lattice of the box around the tank is made, then the inside is dropped)."""
+    l0, d = s.numerics.spacing_m, s.dimension
+    parts = []
+    for i, region in enumerate(s.release):
+        lo, hi = release_box(region)
+        box = _box_count(lo, hi, l0)
+        inside = box * (math.pi / 4 if region.kind == "cylinder" else 1.0)
+        parts.append(SizePart(f"release[{i}]", inside, box * 8.0 * (3 * d + 3)))
+    size = np.asarray(s.domain.size_m, float)
+    thick = layers * l0
+    lo, hi = -np.full(d, thick), size + thick
+    periodic = {AXES[a] for a in getattr(s.domain, "periodic", [])}
+    for k in periodic:
+        lo[k], hi[k] = 0.0, size[k]
+    if not getattr(tank, "lid", False):
+        hi[-1] = size[-1]
+    outer = _box_count(lo, hi, l0)
+    inner = _box_count(np.zeros(d), size, l0)
+    with np.errstate(invalid="ignore"):  # inf − inf: refused by the size check anyway
+        walls = max(outer - inner, 0.0) if math.isfinite(outer) else outer
+    parts.append(SizePart("walls (domain.size_m)", walls, outer * 8.0 * 8 * d))
+    return parts
+
+
+#: The estimate made before building may be this much above limits.max_particles before
+#: it refuses a scenario (it is an estimate; the exact count is checked after building).
+ESTIMATE_MARGIN = 1.2
+
+
+def available_memory() -> int | None:
+    """Bytes of memory this process can still get: MemAvailable (or the free pages from
+    sysconf where /proc/meminfo is missing), less where a cgroup limit is lower; None
+    where neither can be read."""
+    found = []
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                found.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    if not found:
+        try:
+            found.append(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            pass
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        used = Path("/sys/fs/cgroup/memory.current").read_text().strip()
+        if limit != "max":
+            found.append(max(int(limit) - int(used), 0))
+    except (OSError, ValueError):
+        pass
+    return min(found) if found else None
+
+
+def _bytes_per_particle(s: Scenario) -> float:
+    """State plus neighbour list per particle (as :func:`estimate`, with the number of
+    neighbours from the volume of the neighbour sphere instead of counting them)."""
+    d = s.dimension
+    radius = max(s.numerics.re_density, s.re_laplacian) + s.numerics.neighbor_skin
+    pairs = math.pi * radius**2 if d == 2 else 4.0 / 3.0 * math.pi * radius**3
+    return 8 * (6 * d + 14) + pairs * 8
+
+
+def _amount(n: float) -> str:
+    """'about 1.2e+06' (or 'more than 10^18')."""
+    return f"about {n:.3g}" if n < 1e18 else "more than 10^18"
+
+
+def _gib(b: float) -> str:
+    return f"about {b / 2**30:.3g} GiB" if b < 2**30 * 1e18 else "more than 10^18 GiB"
+
+
+def check_size(s: Scenario, parts: list[SizePart]) -> None:
+    """Refuse, before anything is allocated, a scenario whose estimated particle count
+    exceeds limits.max_particles, or whose build and run would need more memory than
+    this machine has available; the message says which part is big and which key to
+    change."""
+    n = float(sum(p.particles for p in parts))
+    limit = s.limits.max_particles
+    named = sorted(parts, key=lambda p: -p.particles)
+    breakdown = ", ".join(f"{p.what} {_amount(p.particles)}" for p in named[:3] if p.particles >= 1)
+    if not n <= ESTIMATE_MARGIN * limit:
+        spacing = suggest_spacing(s, n) if n < 1e18 else math.inf
+        fit = (
+            f"a spacing of about {spacing:.4g} m would fit (numerics.spacing_m)"
+            if spacing < 1e3 * s.numerics.spacing_m
+            else f"numerics.spacing_m = {s.numerics.spacing_m} m is far too small or "
+            f"{named[0].what} far too big"
+        )
+        raise ScenarioError(
+            f"{_amount(n)} particles (estimated from the geometry before building "
+            f"it: {breakdown}) exceed limits.max_particles = {limit}; {fit}"
+        )
+    need = float(sum(p.build_bytes for p in parts)) + n * _bytes_per_particle(s)
+    have = available_memory()
+    if have is not None and not need <= have:
+        big = max(parts, key=lambda p: p.build_bytes, default=None)
+        run_bytes = n * _bytes_per_particle(s)
+        what = (
+            f"the largest part: {big.what}, {_gib(big.build_bytes)}"
+            if big is not None and big.build_bytes > run_bytes
+            else f"{_amount(n)} particles with their neighbour lists, {_gib(run_bytes)}"
+        )
+        raise ScenarioError(
+            f"building and running this scenario needs {_gib(need)} of memory "
+            f"({need:.3g} bytes; {what}) but {_gib(have).removeprefix('about ')} "
+            f"({int(have)} bytes) are available; use a larger numerics.spacing_m or a "
+            "smaller domain"
+        )
+
+
+def check_scenario(s: Scenario) -> Geometry:
+    """Every check of a resolved scenario that can be made before a results directory
+    is touched: the schema's (already made by load_scenario), the sizes estimated before
+    anything is allocated, the periodic widths, the geometry (release inside the tank,
+    not empty, on the terrain; structures; input files), the exact particle count, and
+    the step's settings. Returns the geometry, to be reused by the run."""
+    geo = build_geometry(s)  # sizes estimated first, then the exact count
+    build_step(s, geo)
+    return geo
+
+
+def estimate(s: Scenario, geo: Geometry | None = None) -> dict:
     """Particle counts, memory and run-time estimates without building the state."""
-    geo = build_geometry(s)
+    geo = build_geometry(s) if geo is None else geo
     l0 = s.numerics.spacing_m
     kinds = [geo.wall_kind]
     if geo.terrain is not None:
@@ -195,9 +376,11 @@ def estimate(s: Scenario) -> dict:
         height = min(_domain_drop(s), hi[-1] - lo[-1])
     else:
         height = max(np.ptp(np.stack(release_box(r)), axis=0)[-1] for r in s.release)
-    speed = max(np.sqrt(2 * abs(s.numerics.gravity_m_s2) * height), 1e-3)
-    dt = min(s.numerics.max_dt_s, s.numerics.courant * l0 / speed)
-    steps = int(np.ceil(s.numerics.end_time_s / dt))
+    with np.errstate(over="ignore"):
+        speed = max(np.sqrt(2 * abs(s.numerics.gravity_m_s2) * height), 1e-3)
+        dt = min(s.numerics.max_dt_s, s.numerics.courant * l0 / speed)
+        steps = s.numerics.end_time_s / dt if dt > 0 else math.inf
+    steps = int(np.ceil(steps)) if steps < 1e18 else 10**18
     us_per_particle_step = COST_US_PER_PARTICLE_STEP[s.dimension]
     return {
         "fluid": int(geo.fluid.shape[0]),
@@ -218,7 +401,8 @@ def estimate(s: Scenario) -> dict:
 COST_US_PER_PARTICLE_STEP = {2: 4.0, 3: 5.5}
 
 
-def build_particles(s: Scenario, geo: Geometry) -> Particles:
+def count_particles(s: Scenario, geo: Geometry) -> int:
+    """The run's particle count at the start; more than limits.max_particles is refused."""
     n = geo.fluid.shape[0] + geo.wall.shape[0]
     if geo.terrain is not None:
         walls = geo.terrain.walls
@@ -229,6 +413,11 @@ def build_particles(s: Scenario, geo: Geometry) -> Particles:
             f"a spacing of about {suggest_spacing(s, n):.4g} m would fit "
             "(numerics.spacing_m)"
         )
+    return int(n)
+
+
+def build_particles(s: Scenario, geo: Geometry) -> Particles:
+    count_particles(s, geo)
     position = np.concatenate([geo.fluid, geo.wall])
     kind = np.concatenate([np.full(geo.fluid.shape[0], Kind.FLUID, np.int8), geo.wall_kind])
     particles = Particles.from_arrays(position, kind)
@@ -273,18 +462,7 @@ def build_step(s: Scenario, geo: Geometry) -> SemiImplicitStep:
         period = np.zeros(s.dimension)
         if "y" in s.domain.periodic:
             width = geo.terrain.surface.extent()[3]
-            if abs(width / s.numerics.spacing_m - round(width / s.numerics.spacing_m)) > 1e-6:
-                raise ScenarioError(
-                    f"domain.surface.width_m = {width} m is periodic but not a whole multiple "
-                    f"of numerics.spacing_m = {s.numerics.spacing_m} m"
-                )
-            radius = max(s.numerics.re_density, s.re_laplacian) + 0.5
-            if width < 2 * radius * s.numerics.spacing_m:
-                raise ScenarioError(
-                    f"domain.surface.width_m = {width} m is too narrow to be periodic: it "
-                    f"must exceed {2 * radius * s.numerics.spacing_m:.4g} m (twice the "
-                    "Laplacian radius)"
-                )
+            check_periodic_width(s, width)  # made by build_geometry already
             period[1] = width
     settings = StepSettings(
         density=s.material.density_kg_m3,

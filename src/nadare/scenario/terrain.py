@@ -6,7 +6,9 @@ gates and the output grid. GIS formats stop here: the solver gets particles, a
 from __future__ import annotations
 
 import logging
+import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +43,50 @@ from nadare.scenario.schema import Scenario
 from nadare.state import Kind
 
 log = logging.getLogger("nadare")
+
+
+@dataclass
+class SizePart:
+    """One part of what building a scenario allocates, estimated before building it:
+    ``particles`` it adds to the run, ``build_bytes`` of arrays made on the way (m)."""
+
+    what: str
+    particles: float
+    build_bytes: float = 0.0
+
+
+def axis_count(lo: float, hi: float, spacing: float) -> float:
+    """Lattice points (i + ½)·l0 in [lo, hi) on one axis, as a float (may be inf)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        n = np.floor(hi / spacing - 0.5 - 1e-9) - np.ceil(lo / spacing - 0.5 - 1e-9) + 1
+    if not np.isfinite(n):
+        return math.inf if hi > lo else 0.0
+    return float(max(n, 0.0))
+
+
+def whole_multiple(length: float, spacing: float) -> bool:
+    """Whether length is a whole multiple of spacing (True when the ratio overflows: the
+    size checks refuse such a scenario with a better message)."""
+    cells = length / spacing
+    return not math.isfinite(cells) or abs(cells - round(cells)) <= 1e-6
+
+
+def check_periodic_width(s: Scenario, width: float) -> None:
+    """A periodic terrain width must be a whole multiple of l0 and wider than twice
+    the Laplacian radius."""
+    l0 = s.numerics.spacing_m
+    key = "domain.surface.width_m" if s.domain.surface.kind != "dem" else "the DEM's y extent"
+    if not whole_multiple(width, l0):
+        raise ScenarioError(
+            f"{key} = {width} m is periodic but not a whole multiple of numerics.spacing_m = {l0} m"
+        )
+    radius = max(s.numerics.re_density, s.re_laplacian) + 0.5
+    if width < 2 * radius * l0:
+        raise ScenarioError(
+            f"{key} = {width} m is too narrow to be periodic: it "
+            f"must exceed {2 * radius * l0:.4g} m (twice the "
+            "Laplacian radius)"
+        )
 
 
 @dataclass
@@ -220,14 +266,44 @@ def _inside(polys, xy: np.ndarray) -> np.ndarray:
     return shapely.contains_xy(geom, xy[:, 0], xy[:, 1])
 
 
-def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
-    """The geometry of a terrain scenario (raises ScenarioError naming the key)."""
+def build_terrain(
+    s: Scenario,
+    layers: int,
+    margin: float,
+    check: Callable[[list[SizePart]], None] | None = None,
+) -> TerrainGeometry:
+    """The geometry of a terrain scenario (raises ScenarioError naming the key).
+
+    ``check`` is called with the estimated sizes (:class:`SizePart`) before the DEM is
+    read and again before any lattice array is made; it raises to refuse them."""
     l0 = s.numerics.spacing_m
     dim = s.dimension
+    if check is not None:
+        check(dem_size(s))
     base, dem, crs, notes = build_surface(s)
+    xmin, xmax, ymin, ymax = base.extent()
+    spans = [xmax - xmin] + ([ymax - ymin] if dim == 3 else [])
+    if not min(spans) >= 0.5 * l0:
+        size = " × ".join(f"{v:.4g}" for v in spans)
+        raise ScenarioError(
+            f"numerics.spacing_m = {l0} m is larger than the terrain ({size} m): no "
+            "lattice column fits on it"
+        )
+    if "y" in s.domain.periodic:
+        check_periodic_width(s, base.extent()[3])
     files_crs: list = []
     dams, solids = _structures(s, base, files_crs)
     surface: Surface = RaisedSurface(base, [d.surface for _, d in dams]) if dams else base
+    cover = _polygons(s.erodible, "erodible") if s.erodible is not None else None
+    release_pairs = []
+    for i, r in enumerate(s.release):
+        if r.kind == "layer" and (r.file or r.coordinates_m):
+            pairs, rcrs, src = _polygons(r, f"release[{i}]")
+            release_pairs.append((i, pairs, rcrs, src))
+    if check is not None:
+        cover_polys = [p for p, _ in cover[0]] if cover is not None else []
+        pairs_of = {i: pairs for i, pairs, _, _ in release_pairs}
+        check(terrain_size(s, surface, dem, layers, margin, solids, cover_polys, pairs_of))
     grid_step = min(dem.cell_size) if dem is not None else l0 / 2
     lattice = SurfaceLattice(surface, l0, dim, grid_step)
     height = _base_fn(surface, dim)
@@ -286,7 +362,7 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
     if s.erodible is not None:
         cover_layers = _layers(s.erodible.thickness_m, l0, "erodible.thickness_m", notes)
         e = s.erodible
-        pairs, ecrs, src = _polygons(e, "erodible")
+        pairs, ecrs, src = cover
         if ecrs is not None or e.file:
             files_crs.append((src, ecrs))
         cover_polys = [p for p, _ in pairs]
@@ -303,13 +379,10 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
         static_struct.append(np.full(int(keep.sum()), -1, np.int32))
 
     # -- CRS --------------------------------------------------------------------------
-    release_pairs = []
-    for i, r in enumerate(s.release):
-        if r.kind == "layer" and (r.file or r.coordinates_m):
-            pairs, rcrs, src = _polygons(r, f"release[{i}]")
-            if r.file:
-                files_crs.append((src, rcrs))
-            release_pairs.append((i, pairs))
+    for i, _, rcrs, src in release_pairs:
+        if s.release[i].file:
+            files_crs.append((src, rcrs))
+    release_pairs = [(i, pairs) for i, pairs, _, _ in release_pairs]
     if dem is not None and files_crs:
         try:
             crs, more = resolve_crs(dem, files_crs)
@@ -431,6 +504,244 @@ def build_terrain(s: Scenario, layers: int, margin: float) -> TerrainGeometry:
     return geo
 
 
+# -- sizes, estimated before anything is built ------------------------------------------
+
+#: Bytes per element of the arrays that building a block of layered particles makes
+#: (columns, positions, normals, layer indices and their copies), per coordinate.
+_LAYER_BYTES = 8 * 6
+
+
+def dem_size(s: Scenario) -> list[SizePart]:
+    """The DEM's grid as read (from the file's header, before reading it); nothing when
+    the header cannot be read (read_dem then says what is wrong with the file)."""
+    surf = s.domain.surface
+    if surf.kind != "dem":
+        return []
+    try:
+        with rasterio.open(surf.path) as ds:
+            rows, cols = float(ds.height), float(ds.width)
+            dx, dy = abs(ds.transform.a), abs(ds.transform.e)
+            if surf.crop_m and dx > 0 and dy > 0:
+                x0, y0, x1, y1 = surf.crop_m
+                b = ds.bounds
+                cols = min(cols, max(0.0, (min(x1, b.right) - max(x0, b.left)) / dx + 2))
+                rows = min(rows, max(0.0, (min(y1, b.top) - max(y0, b.bottom)) / dy + 2))
+    except (rasterio.errors.RasterioError, OSError, ValueError, TypeError):
+        return []
+    # data, its south-up copy, the surface's copy, no-data mask and the output rasters
+    return [
+        SizePart(
+            f"the DEM ({rows:.0f} × {cols:.0f} cells, domain.surface.path)",
+            0.0,
+            rows * cols * 8 * 10,
+        )
+    ]
+
+
+def _length(t: np.ndarray, h: np.ndarray) -> float:
+    dh = np.nan_to_num(np.diff(h), nan=0.0, posinf=0.0, neginf=0.0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return float(np.sum(np.hypot(np.diff(t), dh)))
+
+
+def _clip_box(surface: Surface, lo, hi, dim: int):
+    """A plan box [lo, hi] clipped to the surface's extent; None when empty."""
+    xmin, xmax, ymin, ymax = surface.extent()
+    lo = np.maximum(np.asarray(lo, float)[: dim - 1], [xmin, ymin][: dim - 1])
+    hi = np.minimum(np.asarray(hi, float)[: dim - 1], [xmax, ymax][: dim - 1])
+    return None if np.any(hi <= lo) else (lo, hi)
+
+
+def _column_count(surface: Surface, lo, hi, spacing: float, dim: int) -> float:
+    """Columns of the surface-fitted lattice over the plan box [lo, hi]: the arc lengths
+    across it (sampled on a few lines) over l0."""
+    box = _clip_box(surface, lo, hi, dim)
+    if box is None:
+        return 0.0
+    lo, hi = box
+    xs = np.linspace(lo[0], hi[0], 129)
+    if dim == 2:
+        return _length(xs, surface.height(xs)) / spacing
+    ys = np.linspace(lo[1], hi[1], 129)
+    ax = max(_length(xs, surface.height(xs, np.full_like(xs, y))) for y in ys[::32])
+    ay = max(_length(ys, surface.height(np.full_like(ys, x), ys)) for x in xs[::32])
+    return (ax / spacing) * (ay / spacing)
+
+
+def _height_range(surface: Surface, lo, hi, dim: int) -> tuple[float, float]:
+    box = _clip_box(surface, lo, hi, dim)
+    if box is None:
+        return 0.0, 0.0
+    lo, hi = box
+    xs = np.linspace(lo[0], hi[0], 33)
+    if dim == 2:
+        h = surface.height(xs)
+    else:
+        xx, yy = np.meshgrid(xs, np.linspace(lo[1], hi[1], 33))
+        h = surface.height(xx.ravel(), yy.ravel())
+    h = h[np.isfinite(h)]
+    return (float(h.min()), float(h.max())) if h.size else (0.0, 0.0)
+
+
+def _count_layers(thickness: float, spacing: float) -> float:
+    with np.errstate(over="ignore"):
+        return float(max(1.0, np.rint(thickness / spacing)))
+
+
+def terrain_size(
+    s: Scenario,
+    surface: Surface,
+    dem: Raster | None,
+    layers: int,
+    margin: float,
+    solids: list,
+    cover_polys: list,
+    release_pairs: dict,
+) -> list[SizePart]:
+    """What building a terrain run allocates, estimated from the surface and the shapes
+    before any lattice array is made: the lattice tables over the terrain, the output
+    grid, the releases, the terrain walls near them, the erodible cover and the
+    structures (particles counted as the builder makes them; an estimate)."""
+    with np.errstate(all="ignore"):  # absurd sizes overflow to inf: check_size refuses them
+        return _terrain_size(s, surface, dem, layers, margin, solids, cover_polys, release_pairs)
+
+
+def _terrain_size(s, surface, dem, layers, margin, solids, cover_polys, release_pairs):
+    l0, dim = s.numerics.spacing_m, s.dimension
+    xmin, xmax, ymin, ymax = surface.extent()
+    big = [xmax, ymax][: dim - 1]
+    small = [xmin, ymin][: dim - 1]
+    parts = []
+    step = min(dem.cell_size) if dem is not None else l0 / 2
+    with np.errstate(over="ignore"):
+        nx = np.ceil((xmax - xmin) / step) + 1
+        ny = np.ceil((ymax - ymin) / step) + 1 if dim == 3 else 1.0
+    parts.append(
+        SizePart(
+            f"the terrain's lattice tables ({_n(nx)} × {_n(ny)} points {step:.3g} m apart "
+            "over domain.surface; analytic surfaces: numerics.spacing_m / 2)",
+            0.0,
+            nx * ny * 8 * 16,
+        )
+    )
+    if dem is None:
+        cell = s.output.raster_cell_m or 2 * l0
+        with np.errstate(over="ignore"):
+            cols = np.ceil((xmax - xmin) / cell)
+            rows = np.ceil((ymax - ymin) / cell) if dim == 3 else 1.0
+        parts.append(
+            SizePart(
+                f"the output rasters ({_n(rows)} × {_n(cols)} cells of {cell:.3g} m, "
+                "output.raster_cell_m)",
+                0.0,
+                rows * cols * 8 * 12,
+            )
+        )
+    cover_layers = _count_layers(s.erodible.thickness_m, l0) if s.erodible is not None else 0.0
+    twice = 2.0 if cover_layers else 1.0
+    tile = s.domain.tile_cells * l0
+    reach = margin + 0.5 * tile
+    periodic = "y" in s.domain.periodic
+    wall_count = 0.0
+    release_cols = 0.0
+    hmin, hmax = _height_range(surface, small, big, dim)
+    for i, r in enumerate(s.release):
+        boxes = []  # (plan lo, plan hi, layers, fraction of the box inside the shape)
+        if r.kind == "box":
+            lo, hi = r.min_m[:-1], r.max_m[:-1]
+            last = min(np.ceil((hmax - hmin + 1.0) / l0) + 1, 4000)
+            blo, bhi = _height_range(surface, lo, hi, dim)
+            with np.errstate(over="ignore", invalid="ignore"):
+                inside = (min(r.max_m[-1], bhi + last * l0) - max(r.min_m[-1], blo)) / l0
+            count = _column_count(surface, lo, hi, l0, dim)
+            release_cols += count
+            parts.append(
+                SizePart(
+                    f"release[{i}]",
+                    count * float(np.clip(inside, 0, last)),
+                    count * last * dim * _LAYER_BYTES * twice,
+                )
+            )
+            boxes.append((lo, hi))
+        else:
+            if r.x_m is not None:
+                lo = [r.x_m[0]] + ([r.y_m[0]] if dim == 3 else [])
+                hi = [r.x_m[1]] + ([r.y_m[1]] if dim == 3 else [])
+                shapes = [(lo, hi, _count_layers(r.thickness_m, l0), 1.0)]
+            else:
+                shapes = []
+                for poly, thick in release_pairs.get(i, []):
+                    if thick is None or poly.is_empty:
+                        continue
+                    x0, y0, x1, y1 = poly.bounds
+                    area = (x1 - x0) * (y1 - y0)
+                    frac = poly.area / area if area > 0 else 1.0
+                    shapes.append(([x0, y0], [x1, y1], _count_layers(thick, l0), frac))
+            count = built = 0.0
+            for lo, hi, n, frac in shapes:
+                cols = _column_count(surface, lo, hi, l0, dim)
+                release_cols += cols
+                count += cols * n * frac
+                built += cols * n * dim * _LAYER_BYTES * twice
+                boxes.append((lo, hi))
+            parts.append(SizePart(f"release[{i}]", count, built))
+        for lo, hi in boxes:
+            lo = np.asarray(lo[: dim - 1], float) - reach
+            hi = np.asarray(hi[: dim - 1], float) + reach
+            if periodic:
+                lo[1], hi[1] = ymin, ymax
+            wall_count += _column_count(surface, lo, hi, l0, dim) * layers
+    parts.append(
+        SizePart("terrain walls near the release", wall_count, wall_count * dim * _LAYER_BYTES)
+    )
+    # the tiles within the margin of each fluid particle's tile
+    with np.errstate(over="ignore"):
+        offsets = (2 * np.ceil(margin / tile) + 1) ** (1 if periodic or dim == 2 else 2)
+        base_tiles = max(1.0, release_cols / s.domain.tile_cells ** (dim - 1))
+    parts.append(
+        SizePart(
+            "the terrain tiles within the neighbour margin (numerics.neighbor_skin)",
+            0.0,
+            offsets * base_tiles * 8 * 2 * 4,
+        )
+    )
+    if s.erodible is not None:
+        cols = _column_count(surface, small, big, l0, dim)
+        frac = 1.0
+        e = s.erodible
+        if cover_polys and dim == 3:
+            ext = box(xmin, ymin, xmax, ymax)
+            inside = shapely.union_all(cover_polys).intersection(ext).area
+            frac = min(1.0, inside / max(ext.area, 1e-300))
+        elif e.x_m is not None:
+            frac = max(0.0, min(e.x_m[1], xmax) - max(e.x_m[0], xmin)) / max(xmax - xmin, 1e-300)
+        parts.append(
+            SizePart(
+                "the erodible cover (erodible.thickness_m over the terrain)",
+                cols * cover_layers * frac,
+                cols * cover_layers * dim * _LAYER_BYTES,
+            )
+        )
+    for i, solid in solids:
+        label = f"structures[{i}] ({s.structures[i].name})"
+        if isinstance(solid, PileRow):
+            across = max(1.0, float(np.rint(solid.width / l0)))
+            per = across * across * (math.pi / 4 if solid.shape == "round" else 1.0)
+            up = max(1.0, math.floor(solid.height / l0 + 0.5))
+            count = float(solid.n_piles) * per * up
+        else:
+            line = np.asarray(solid.line, float)
+            length = float(np.sum(np.hypot(*(line[1:] - line[:-1]).T)))
+            up = max(1.0, math.floor(solid.height / l0 + 0.5))
+            count = length / l0 * layers * (up + layers)
+        parts.append(SizePart(label, count, count * 8 * 16))
+    return parts
+
+
+def _n(value: float) -> str:
+    return f"{value:.0f}" if value < 1e15 else f"{value:.3g}"
+
+
 def _layers(thickness: float, spacing: float, where: str, notes: list[str]) -> int:
     """Whole particle layers for a thickness (at least one); a note when it rounds by more
     than 5 % (the represented thickness is what the volume and the rasters see)."""
@@ -543,7 +854,10 @@ def _path(s: Scenario, fluid: np.ndarray, lattice: SurfaceLattice, dim: int) -> 
     if s.output.path_m:
         return np.asarray(s.output.path_m, float)[:, : dim - 1]
     if s.output.path_file:
-        features, _ = read_features(s.output.path_file)
+        try:
+            features, _ = read_features(s.output.path_file)
+        except GisError as exc:
+            raise ScenarioError(f"output.path_file: {exc}") from None
         lines = [f.geometry for f in features if isinstance(f.geometry, LineString)]
         if not lines:
             raise ScenarioError(f"output.path_file: {s.output.path_file} holds no line")
