@@ -126,7 +126,7 @@ def validate(
 
     try:
         runs = check(load_scenario(scenario, set_ or []))
-        estimates = [(name, s, estimate(s)) for name, s in runs]
+        estimates = [(name, s, estimate(s, geo)) for name, s, geo in runs]
     except ScenarioError as exc:
         _fail(str(exc))
         return

@@ -28,7 +28,13 @@ from nadare.io.results import (
 )
 from nadare.io.tables import truncate_after_step, truncate_after_time
 from nadare.io.terrain_outputs import PATH_COLUMNS, TerrainWriter
-from nadare.scenario.build import build_geometry, build_particles, build_step, resolve
+from nadare.scenario.build import (
+    Geometry,
+    build_particles,
+    build_step,
+    check_scenario,
+    resolve,
+)
 from nadare.scenario.load import ScenarioError, load_scenario, resolved_toml, scenario_hash
 from nadare.scenario.schema import Scenario
 from nadare.simulation.diagnostics import max_speed
@@ -142,7 +148,7 @@ def _run_settings(s: Scenario, geo) -> RunSettings:
         stop_kinetic_energy_fraction=s.stop.kinetic_energy_fraction,
         stop_min_flowing=s.stop.min_flowing,
         stop_not_before=s.stop.not_before_s,
-        fail_unconverged=getattr(s.numerics, "on_unconverged", "fail") == "fail",
+        fail_unconverged=s.numerics.on_unconverged == "fail",
     )
 
 
@@ -163,10 +169,11 @@ def _meta(s: Scenario):
     return meta
 
 
-def check(scenario: Scenario) -> list[tuple[str, Scenario]]:
+def check(scenario: Scenario) -> list[tuple[str, Scenario, Geometry]]:
     """Every check that ``run`` makes before it touches a results directory, for the
-    scenario and each of its variants; returns (name, resolved scenario) per run ("" for
-    a scenario without variants). Raises :class:`ScenarioError` naming the key."""
+    scenario and each of its variants; returns (name, resolved scenario, geometry) per
+    run (name "" for a scenario without variants). Raises :class:`ScenarioError`
+    naming the key (and the variant)."""
     from nadare.variants import expand
 
     runs = expand(scenario) if scenario.variants else [("", scenario)]
@@ -174,12 +181,12 @@ def check(scenario: Scenario) -> list[tuple[str, Scenario]]:
     for name, sc in runs:
         s = resolve(sc)
         try:
-            build_step(s, build_geometry(s))
+            geo = check_scenario(s)
         except ScenarioError as exc:
             if name:
                 raise ScenarioError(f"variant '{name}': {exc}") from None
             raise
-        out.append((name, s))
+        out.append((name, s, geo))
     return out
 
 
@@ -211,7 +218,7 @@ def run(
     elif overrides:
         raise ScenarioError("overrides apply to scenario files, not to Scenario objects")
     s = resolve(scenario)
-    geo = build_geometry(s)
+    geo = check_scenario(s)
     stepper = build_step(s, geo)
     particles = build_particles(s, geo)
     results = ResultsDirectory(Path(out) if out else default_out(s))
@@ -256,8 +263,12 @@ def resume(
         ckpt = read_latest(directory)
     except CheckpointError as exc:
         raise ScenarioError(f"--resume: {exc}; start the run again without --resume") from None
-    stored = ckpt.meta.get("scenario_sha256") or info.get("scenario_sha256")
+    stored = ckpt.meta.get("scenario_sha256")
     now = scenario_hash(s)
+    if stored is None:
+        log.warning(
+            "%s: the checkpoint has no scenario hash (an older nadare): not checked", directory
+        )
     if stored and stored != now and not force:
         raise ScenarioError(
             f"--resume {directory}: scenario.toml was changed after the checkpoint was written "
@@ -266,7 +277,7 @@ def resume(
         )
     if stored and stored != now:
         log.warning("%s: resuming with a changed scenario.toml (--force)", directory)
-    geo = build_geometry(s)
+    geo = check_scenario(s)
     stepper = build_step(s, geo)
     if ckpt.particles.dim != s.dimension:
         raise ScenarioError(f"--resume {directory}: the checkpoint is {ckpt.particles.dim}D")

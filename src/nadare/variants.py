@@ -326,7 +326,7 @@ def run_comparison(
     from nadare.runner import check
 
     out = Path(out)
-    variants = [(n, s) for n, s in check(scenario)]
+    variants = [(n, s) for n, s, _ in check(scenario)]
     results = ResultsDirectory(out, kind="comparison")
     results.claim(overwrite)
     try:
