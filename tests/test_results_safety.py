@@ -335,3 +335,23 @@ def test_manifest_entries_outside_the_directory_are_ignored(tmp_path):
     results.prepare(fresh=True)
     results.release()
     assert victim.read_text() == "keep"
+
+
+def test_an_unconverged_pressure_solve_fails_the_run_or_is_a_warning(tmp_path):
+    """A CG capped at one iteration 'completed' (only report.md warned)."""
+    capped = "numerics.pressure_max_iterations=1"
+    out = run_here(tmp_path / "fail", capped)
+    info = run_json(out)
+    assert info["status"] == "failed"
+    assert "pressure solve did not converge" in info["reason"]
+    assert info["failure"]["step"] == 1
+    res = nadare(
+        "run", "dambreak-2d", "--out", str(tmp_path / "warn"), "-q",
+        *[a for o in (*SHORT, capped, "numerics.on_unconverged=warn") for a in ("--set", o)],
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    info = run_json(tmp_path / "warn")
+    assert info["status"] == "completed"
+    assert info["pressure_solver"]["unconverged_steps"] == info["steps"] > 0
+    assert len(info["warnings"]) == 1 and "did not reach" in info["warnings"][0]
+    assert "warning: the pressure solve did not reach" in res.stderr
