@@ -328,7 +328,7 @@ def test_manifest_entries_outside_the_directory_are_ignored(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     (out / "manifest.json").write_text(
-        json.dumps({"kind": "run", "files": ["../victim.txt", str(victim)]})
+        json.dumps({"nadare": "0.1.0", "kind": "run", "files": ["../victim.txt", str(victim)]})
     )
     results = ResultsDirectory(out)
     results.claim()
@@ -355,3 +355,15 @@ def test_an_unconverged_pressure_solve_fails_the_run_or_is_a_warning(tmp_path):
     assert info["pressure_solver"]["unconverged_steps"] == info["steps"] > 0
     assert len(info["warnings"]) == 1 and "did not reach" in info["warnings"][0]
     assert "warning: the pressure solve did not reach" in res.stderr
+
+
+def test_files_under_the_names_of_outputs_are_refused_even_with_overwrite(tmp_path):
+    """--overwrite writes beside a user's files; it must not overwrite one that happens
+    to have the name of an output (their own scenario.toml, report.md, manifest.json)."""
+    for name in ("scenario.toml", "report.md", "figures/timeseries.png", "manifest.json"):
+        out = tmp_path / name.replace("/", "_")
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text('{"mine": true}')
+        with pytest.raises(ResultsError, match="under the names of its outputs"):
+            run_here(out, overwrite=True)
+        assert (out / name).read_text() == '{"mine": true}'

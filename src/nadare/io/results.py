@@ -112,7 +112,9 @@ class ResultsDirectory:
         """Read the manifest (or adopt a pre-manifest results directory's layout)."""
         manifest = self._read_manifest()
         if manifest is not None:
-            self._files = {str(f) for f in manifest.get("files", []) if _is_relative(f)}
+            listed = manifest.get("files", [])
+            listed = listed if isinstance(listed, list) else []
+            self._files = {str(f) for f in listed if _is_relative(f)}
         elif (self.path / "run.json").is_file() or (self.path / "variants.json").is_file():
             self._files = set(self._legacy_files())
         else:
@@ -120,11 +122,16 @@ class ResultsDirectory:
 
     # -- ownership -------------------------------------------------------------------
     def _read_manifest(self) -> dict[str, Any] | None:
+        """The manifest, or None if there is none or manifest.json is not nadare's."""
         try:
             data = json.loads((self.path / MANIFEST).read_text())
         except (OSError, ValueError):
             return None
-        return data if isinstance(data, dict) else None
+        return data if isinstance(data, dict) and "nadare" in data else None
+
+    def _foreign_manifest(self) -> bool:
+        """A manifest.json that nadare did not write (another tool's file of that name)."""
+        return (self.path / MANIFEST).exists() and self._read_manifest() is None
 
     def _legacy_files(self) -> list[str]:
         return [
@@ -141,7 +148,9 @@ class ResultsDirectory:
 
     def owns(self, rel: str) -> bool:
         """Whether nadare wrote ``rel`` (a path relative to the directory, / separated)."""
-        if rel in (MANIFEST, MANIFEST + ".tmp", LOCK_NAME):
+        if rel == MANIFEST:
+            return not self._foreign_manifest()
+        if rel in (MANIFEST + ".tmp", LOCK_NAME):
             return True
         if rel in self._files:
             return True
@@ -180,6 +189,14 @@ class ResultsDirectory:
                 f"a {self.kind}; choose another directory (or pass --overwrite)"
             )
         foreign = self.foreign()
+        clashing = [rel for rel in foreign if _output_name(rel)]
+        if clashing:
+            raise ResultsError(
+                f"--out {self.path}: holds {len(clashing)} file(s) that nadare did not write "
+                f"under the names of its outputs ({', '.join(clashing[:3])}"
+                + (f" and {len(clashing) - 3} more" if len(clashing) > 3 else "")
+                + "), which a run would overwrite; move them or choose another --out"
+            )
         if foreign and not overwrite:
             shown = ", ".join(foreign[:3]) + (
                 f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
@@ -273,14 +290,38 @@ class ResultsDirectory:
 
 
 def _walk(root: Path) -> list[str]:
-    """Every file (and symlink) under ``root``, as / separated relative paths."""
+    """Every file and symlink under ``root`` (a linked folder is listed, not entered), as
+    / separated relative paths."""
     out = []
     for folder, dirs, files in os.walk(root):
         base = Path(folder).relative_to(root)
         dirs.sort()
+        out += [(base / d).as_posix() for d in dirs if os.path.islink(os.path.join(folder, d))]
         for name in sorted(files):
             out.append((base / name).as_posix())
     return out
+
+
+#: The names nadare writes (a file of such a name that nadare did not write would be
+#: overwritten, so even --overwrite refuses it).
+OUTPUT_NAMES = (
+    *(n for n in LEGACY_LAYOUT if n not in ("figures/*.png", "rasters/*")),
+    MANIFEST,
+    "checkpoint.h5.tmp",
+    "figures/snapshot_*.png",
+    "figures/timeseries.png",
+    "figures/map_*.png",
+    "figures/gate_*.png",
+    "figures/force_*.png",
+    "figures/runout.png",
+    "figures/kinetic_energy.png",
+    "rasters/*",
+)
+
+
+def _output_name(rel: str) -> bool:
+    """Whether ``rel`` is the name of one of nadare's outputs."""
+    return any(fnmatch.fnmatchcase(rel, pattern) for pattern in OUTPUT_NAMES)
 
 
 def _is_relative(name: Any) -> bool:
