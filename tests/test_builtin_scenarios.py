@@ -18,9 +18,11 @@ RUN_IN_SUITE: dict[str, tuple[float | None, str]] = {
     "dambreak-2d": (None, "test_dambreak.py: to its own end_time_s, against Martin & Moyce"),
     "dambreak-3d": (None, "test_dambreak.py::test_dambreak_3d_runs_to_its_end: own l0 and end"),
     "hydrostatic-2d": (None, "test_hydrostatic.py: to its own end_time_s"),
-    "piles-42deg": (0.05, "the three designs at full resolution for 0.05 s (the default job)"),
-    "gully-terrain": (0.5, "both variants at full resolution for 0.5 s"),
-}
+    "piles-42deg": (0.05, "here, the default job through the command line, three designs for "
+                    "0.05 s; and test_regression.py: each design to 0.3 s, outputs compared"),
+    "gully-terrain": (None, "test_regression.py: both variants at full resolution to 0.4 s, "
+                      "status and outputs compared with the stored run"),
+}  # fmt: skip
 
 
 def test_every_builtin_is_run_to_its_end_somewhere():
