@@ -1,4 +1,4 @@
-"""Gate counting with prescribed particle motions (analysis/gates.py)."""
+"""Gate counting with prescribed particle motions (geometry/gates.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from nadare.analysis.gates import Gate, GateCounter, GateError
+from nadare.geometry.gates import Gate, GateCounter, GateError
 
 # gate along +y from (5, 0) to (5, 10): its right side (downstream) is +x
 GATE = Gate("g", np.array([[5.0, 0.0], [5.0, 10.0]]))

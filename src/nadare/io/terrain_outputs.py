@@ -17,8 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from nadare.analysis.gates import GateCounter
 from nadare.analysis.maps import plot_map
+from nadare.geometry.gates import GateCounter
+from nadare.geometry.path import path_coordinate
+from nadare.geometry.terrain_geometry import TerrainGeometry
 from nadare.io.gis import (
     extent_polygon,
     rasterize_max,
@@ -29,7 +31,6 @@ from nadare.io.gis import (
 )
 from nadare.io.tables import CsvTable
 from nadare.operators.mps import fluid_neighbor_count, structure_forces
-from nadare.scenario.terrain import TerrainGeometry, path_coordinate
 from nadare.simulation.schedule import TimeInterval
 from nadare.state import Kind
 

@@ -9,7 +9,7 @@ import logging
 import math
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import rasterio
@@ -17,7 +17,8 @@ import shapely
 from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Polygon, box
 
-from nadare.analysis.gates import Gate as GateLine
+from nadare.geometry.gates import Gate as GateLine
+from nadare.geometry.path import path_coordinate, steepest_descent
 from nadare.geometry.structures import Dam, GuideWall, PileRow, StructureError, StructureParticles
 from nadare.geometry.terrain import (
     GridSurface,
@@ -28,6 +29,7 @@ from nadare.geometry.terrain import (
     RaisedSurface,
     Surface,
 )
+from nadare.geometry.terrain_geometry import TerrainGeometry
 from nadare.geometry.terrain_walls import SurfaceLattice, TerrainWalls
 from nadare.io.gis import (
     GisError,
@@ -87,39 +89,6 @@ def check_periodic_width(s: Scenario, width: float) -> None:
             f"must exceed {2 * radius * l0:.4g} m (twice the "
             "Laplacian radius)"
         )
-
-
-@dataclass
-class TerrainGeometry:
-    """Everything a terrain run is made of (m, SI)."""
-
-    surface: Surface  # the bed: terrain with dams on it
-    lattice: SurfaceLattice
-    walls: TerrainWalls
-    fluid: np.ndarray
-    static: np.ndarray  # structure + erodible particles (m, dim)
-    static_kind: np.ndarray
-    static_depth: np.ndarray
-    static_structure: np.ndarray
-    structure_names: list[str]
-    gates: list[GateLine]
-    grid: Raster  # output rasters' grid (the DEM's, or made for analytic terrain)
-    crs: object
-    path: np.ndarray  # (k, 2) plan polyline of the path (2D: (k, 1))
-    release_polygons: list = field(default_factory=list)
-    structure_outlines: list = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
-    release_top: float = 0.0  # highest release elevation (m), for the travel angle
-    release_start: float = 0.0  # path coordinate of the release's top (m)
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        xmin, xmax, ymin, ymax = self.surface.extent()
-        h = self.lattice.h
-        zlo = float(np.nanmin(h)) - 10 * self.lattice.spacing
-        zhi = float(np.nanmax(h)) + max(10.0, float(np.nanmax(h) - np.nanmin(h)))
-        if self.lattice.dim == 2:
-            return np.array([xmin, zlo]), np.array([xmax, zhi])
-        return np.array([xmin, ymin, zlo]), np.array([xmax, ymax, zhi])
 
 
 def build_surface(s: Scenario) -> tuple[Surface, Raster | None, object, list[str]]:
@@ -869,58 +838,3 @@ def _path(s: Scenario, fluid: np.ndarray, lattice: SurfaceLattice, dim: int) -> 
         yc = float(np.median(fluid[:, 1]))
         return np.array([[xmin, yc], [xmax, yc]])
     return steepest_descent(lattice, fluid[np.argmax(fluid[:, -1]), :2])
-
-
-def steepest_descent(
-    lattice: SurfaceLattice, start: np.ndarray, max_points: int = 5000
-) -> np.ndarray:
-    """Plan polyline down the steepest descent of the bed from ``start`` (steps of one
-    grid cell), stopping where the slope falls below 1° or the data ends."""
-    step = lattice.grid_step
-    pts = [np.asarray(start, float)]
-    p = pts[0].copy()
-    for _ in range(max_points):
-        n = lattice.normal(p[:1], p[1:2])[0]
-        g = -n[:2] / max(n[2], 1e-9)  # ∇h
-        slope = np.hypot(*g)
-        if not np.isfinite(slope) or slope < np.tan(np.radians(1.0)):
-            break
-        p = p - step * g / slope
-        h = lattice.surface.height(p[:1], p[1:2])
-        if not np.isfinite(h[0]):
-            break
-        pts.append(p.copy())
-    return np.asarray(pts)
-
-
-def path_coordinate(path: np.ndarray, plan: np.ndarray) -> np.ndarray:
-    """Distance (m) along the plan polyline ``path`` of each point's projection onto it
-    (the nearest point of the nearest of the two segments at the nearest vertex)."""
-    if path.shape[1] == 1:
-        return plan[:, 0] - path[0, 0]
-    seg = np.diff(path, axis=0)
-    length = np.hypot(seg[:, 0], seg[:, 1])
-    start = np.concatenate([[0.0], np.cumsum(length)])
-    if path.shape[0] == 2:
-        candidates = np.zeros((plan.shape[0], 1), dtype=np.int64)
-    else:
-        _, v = cKDTree(path).query(plan, k=1)
-        candidates = np.stack([np.maximum(v - 1, 0), np.minimum(v, seg.shape[0] - 1)], axis=1)
-    best_d = np.full(plan.shape[0], np.inf)
-    best_s = np.zeros(plan.shape[0])
-    for c in range(candidates.shape[1]):
-        k = candidates[:, c]
-        a = path[k]
-        d = seg[k]
-        l2 = np.maximum((d * d).sum(axis=1), 1e-300)
-        t = ((plan - a) * d).sum(axis=1) / l2
-        first, last = k == 0, k == seg.shape[0] - 1
-        t = np.where(first, np.minimum(t, 1.0), t)  # before the start: negative distance
-        t = np.where(last, np.maximum(t, 0.0), t)  # beyond the end: keeps growing
-        t = np.where(~first & ~last, np.clip(t, 0.0, 1.0), t)
-        foot = a + t[:, None] * d
-        dist = np.hypot(*(plan - foot).T)
-        better = dist < best_d
-        best_d = np.where(better, dist, best_d)
-        best_s = np.where(better, start[k] + t * length[k], best_s)
-    return best_s
