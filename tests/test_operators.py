@@ -13,7 +13,9 @@ from nadare.operators.mps import (
     velocity_divergence,
     viscous_acceleration,
 )
-from nadare.operators.neighbors import build_neighbor_list, sub_list
+import pytest
+
+from nadare.operators.neighbors import build_neighbor_list, build_neighbor_lists, sub_list
 from nadare.operators.pressure import (
     applied_laplacian,
     assemble_poisson,
@@ -41,6 +43,46 @@ def test_sub_list_is_the_list_at_the_shorter_radius(lattice):
         got = near.index[near.offset[i] : near.offset[i + 1]]
         want = direct.index[direct.offset[i] : direct.offset[i + 1]]
         assert set(got.tolist()) == set(want.tolist())
+
+
+def _brute_neighbours(pts, radius, period):
+    """Sets of the neighbours within ``radius`` by all pairs, minimum image on periodic axes."""
+    d = pts[None, :, :] - pts[:, None, :]
+    for k, length in enumerate(period):
+        if length > 0:
+            d[..., k] -= length * np.round(d[..., k] / length)
+    r = np.linalg.norm(d, axis=2)
+    np.fill_diagonal(r, np.inf)
+    return [set(np.flatnonzero(row < radius).tolist()) for row in r]
+
+
+@pytest.mark.parametrize(
+    "dim, period",
+    [
+        (2, (0.0, 0.0)),
+        (3, (0.0, 0.0, 0.0)),
+        (3, (1.3, 0.0, 0.0)),  # periodic x, long enough to prune
+        (3, (0.0, 0.45, 0.0)),  # periodic y shorter than the 5-cell block
+        (2, (0.37, 0.0)),  # periodic x shorter than the block: every cell scanned
+    ],
+)
+def test_one_scan_lists_match_brute_force_on_scattered_points(dim, period):
+    """Random points (not a lattice: particles at any place in a cell, on periodic axes
+    near the wrap): the pruned cell rows lose no pair, and the near list is exactly
+    sub_list of the full one (same entries, same order)."""
+    rng = np.random.default_rng(7)
+    period = np.array(period)
+    box = np.where(period > 0, period, 1.0)
+    pts = rng.random((700, dim)) * box
+    pts[:20, period > 0] = box[period > 0] * (1.0 - 1e-12)  # at the end of the period
+    radius, near_radius = 0.16, 0.1
+    full, near = build_neighbor_lists(pts, radius, near_radius, period=period)
+    for i, want in enumerate(_brute_neighbours(pts, radius, period)):
+        assert set(full.index[full.offset[i] : full.offset[i + 1]].tolist()) == want
+    ref = sub_list(full, pts, near_radius)
+    assert np.array_equal(near.offset, ref.offset) and np.array_equal(near.index, ref.index)
+    for i, want in enumerate(_brute_neighbours(pts, near_radius, period)):
+        assert set(near.index[near.offset[i] : near.offset[i + 1]].tolist()) == want
 
 
 def test_rows_only_for_allowed_particles(lattice):

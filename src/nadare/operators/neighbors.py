@@ -3,10 +3,14 @@
 Particles are binned into cells of edge ≥ ``radius / 2`` and sorted by cell; each row
 scans the 5^d surrounding cells (42 % fewer candidates than 3^d cells of edge
 ``radius`` in 3D) over cell-sorted positions, so the inner loop streams through memory.
-The list is built in one scan: rows are processed in blocks, each block writes into a
-scratch buffer sized by an exact upper bound (the occupancy of the scanned cells), then
-the block is compacted. Neighbour order follows the cells (x fastest) and, within a
-cell, the stable sort — deterministic and independent of the thread count.
+Each row of cells (fixed y, z) is cut to the x cells that the search sphere reaches,
+which makes it one contiguous run of sorted particles and leaves out the corners of
+the block (in 3D about a third of the candidates). The list is built in one scan, and
+the short-radius list of the step (``near``) is flagged in the same scan: rows are
+processed in blocks, each block writes into a scratch buffer sized by an exact upper
+bound (the occupancy of the scanned cells), then the block is compacted. Neighbour
+order follows the cells (x fastest) and, within a cell, the stable sort —
+deterministic and independent of the thread count.
 The same code serves 2D and 3D (in 2D the third cell index is always 0). Periodic axes
 wrap the cell index and use minimum-image distances.
 """
@@ -112,7 +116,7 @@ def _bin(position, edge_min, box_lo, period):
         c = cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
         order[fill[c]] = i
         fill[c] += 1
-    return dims, cell, start, order
+    return (origin, edge, dims), cell, start, order
 
 
 @njit(cache=True, inline="always")
@@ -166,24 +170,98 @@ def _rows_near(cell, dims, period, seed, allowed, reach):
     return rows
 
 
+@njit(cache=True, inline="always")
+def _gap(v, origin, edge, c, prune):
+    """Distance (m) from coordinate ``v`` to the slab of cell index ``c`` along one axis
+    (an unwrapped index on a periodic axis); 0 when the axis is not pruned."""
+    if not prune:
+        return 0.0
+    lo = origin + c * edge
+    if v < lo:
+        return lo - v
+    hi = lo + edge
+    if v > hi:
+        return v - hi
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _x_cells(xi, rest2, origin, edge, x0, nx, prune, radius2):
+    """The cells [xa, xb] of the block [x0, x0 + nx) that a sphere of squared radius
+    ``radius2`` around ``xi`` reaches in a cell row whose y/z slabs are ``rest2`` (m²)
+    away; xb < xa when it reaches none. Unpruned axes give the whole block."""
+    left = radius2 - rest2
+    if left < 0.0:
+        return 0, -1
+    if not prune:
+        return x0, x0 + nx - 1
+    h = np.sqrt(left)
+    xa = int(np.floor((xi - h - origin) / edge))
+    xb = int(np.floor((xi + h - origin) / edge))
+    return max(xa, x0), min(xb, x0 + nx - 1)
+
+
+@njit(cache=True, inline="always")
+def _prune_axes(dims, period, reach):
+    """Whether the cells of each axis may be pruned by distance: not on a periodic axis
+    so short that the block wraps onto itself (then every cell is scanned)."""
+    px, py, pz = _periodic_axes(period)
+    full = 2 * reach + 1
+    return (
+        not (px and dims[0] < full),
+        not (py and dims[1] < full),
+        not (pz and dims[2] < full),
+    )
+
+
 @njit(parallel=True, cache=True)
-def _upper_bounds(rows, cell, dims, start, period, reach):
-    """Occupancy of the cells each row scans: an upper bound of its neighbour count."""
+def _upper_bounds(position, rows, cell, grid, start, period, reach, radius):
+    """Occupancy of the cells each row scans (_scan_block's ranges): an upper bound of its
+    neighbour count."""
+    origin, edge, dims = grid
     m = rows.shape[0]
+    dim = position.shape[1]
     bound = np.zeros(m, dtype=np.int64)
     px, py, pz = _periodic_axes(period)
+    qx, qy, qz = _prune_axes(dims, period, reach)
+    radius2 = radius * radius
     for r in prange(m):
         i = rows[r]
         x0, nx, y0, ny, z0, nz = _cell_block(cell, i, dims, px, py, pz, reach)
+        xi0 = position[i, 0]
+        xi1 = position[i, 1]
+        xi2 = position[i, 2] if dim == 3 else 0.0
         total = 0
         for z in range(z0, z0 + nz):
+            gz = _gap(xi2, origin[2], edge[2], z, qz and dim == 3)
             for y in range(y0, y0 + ny):
+                gy = _gap(xi1, origin[1], edge[1], y, qy)
+                xa, xb = _x_cells(xi0, gy * gy + gz * gz, origin[0], edge[0], x0, nx, qx, radius2)
                 base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
-                for x in range(x0, x0 + nx):
+                if xb < xa:
+                    continue
+                if not px:
+                    total += start[xb + base + 1] - start[xa + base]
+                    continue
+                for x in range(xa, xb + 1):
                     c = (x % dims[0]) + base
                     total += start[c + 1] - start[c]
         bound[r] = total
     return bound
+
+
+@njit(cache=True, inline="always")
+def _take(sorted_pos, s, xi0, xi1, xi2, dim, l0, l1, l2, radius2, near_radius2):
+    """(within, within near) of candidate s from particle (xi…), by the squared radii
+    (m²): no square root per candidate. l0, l1, l2: the periods (m, 0 = not periodic)."""
+    d = _wrap(sorted_pos[s, 0] - xi0, l0)
+    r2 = d * d
+    d = _wrap(sorted_pos[s, 1] - xi1, l1)
+    r2 += d * d
+    if dim == 3:
+        d = _wrap(sorted_pos[s, 2] - xi2, l2)
+        r2 += d * d
+    return r2 < radius2, r2 < near_radius2
 
 
 @njit(parallel=True, cache=True)
@@ -194,22 +272,36 @@ def _scan_block(
     rank,
     rows,
     cell,
-    dims,
+    grid,
     start,
     period,
     reach,
     radius,
+    near_radius,
     first,
     buf,
+    is_near,
     counts,
+    near_counts,
 ):
-    """Neighbours of rows[r] for r in the block into buf[first[r] …]; counts[r] found.
+    """Neighbours of rows[r] for r in the block into buf[first[r] …]; counts[r] found,
+    near_counts[r] of them within ``near_radius`` (flagged in ``is_near``).
 
     ``sorted_pos`` are the positions in cell order (``order``); ``rank`` its inverse.
+    Each cell row (fixed y, z) of the 5^d block is cut to the x cells the search sphere
+    reaches, so that the row's particles are one contiguous run of ``sorted_pos``
+    (cells are numbered x fastest); on a periodic x axis the cells are visited one by one.
     """
+    origin, edge, dims = grid
     m = rows.shape[0]
     dim = sorted_pos.shape[1]
     px, py, pz = _periodic_axes(period)
+    qx, qy, qz = _prune_axes(dims, period, reach)
+    radius2 = radius * radius
+    near_radius2 = near_radius * near_radius
+    l0 = period[0]
+    l1 = period[1]
+    l2 = period[2] if dim == 3 else 0.0
     for r in prange(m):
         i = rows[r]
         x0, nx, y0, ny, z0, nz = _cell_block(cell, i, dims, px, py, pz, reach)
@@ -219,34 +311,53 @@ def _scan_block(
         xi2 = position[i, 2] if dim == 3 else 0.0
         write = first[r]
         count = 0
+        near = 0
         for z in range(z0, z0 + nz):
+            gz = _gap(xi2, origin[2], edge[2], z, qz and dim == 3)
             for y in range(y0, y0 + ny):
+                gy = _gap(xi1, origin[1], edge[1], y, qy)
+                xa, xb = _x_cells(xi0, gy * gy + gz * gz, origin[0], edge[0], x0, nx, qx, radius2)
+                if xb < xa:
+                    continue
                 base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
-                for x in range(x0, x0 + nx):
-                    c = (x % dims[0]) + base
-                    for s in range(start[c], start[c + 1]):
+                runs = 1 if not px else xb - xa + 1
+                for k in range(runs):
+                    if not px:
+                        s0, s1 = start[xa + base], start[xb + base + 1]
+                    else:
+                        c = ((xa + k) % dims[0]) + base
+                        s0, s1 = start[c], start[c + 1]
+                    for s in range(s0, s1):
                         if s == own:
                             continue
-                        d = _wrap(sorted_pos[s, 0] - xi0, period[0])
-                        r2 = d * d
-                        d = _wrap(sorted_pos[s, 1] - xi1, period[1])
-                        r2 += d * d
-                        if dim == 3:
-                            d = _wrap(sorted_pos[s, 2] - xi2, period[2])
-                            r2 += d * d
-                        if np.sqrt(r2) < radius:
-                            buf[write + count] = order[s]
-                            count += 1
+                        inside, close = _take(
+                            sorted_pos, s, xi0, xi1, xi2, dim, l0, l1, l2, radius2, near_radius2
+                        )
+                        # Written whether or not it is kept (no branch to mispredict on
+                        # the ~50 % of candidates outside): the slot is overwritten by
+                        # the next one kept. Each row has one slot more than its bound.
+                        buf[write + count] = order[s]
+                        is_near[write + count] = close
+                        count += inside
+                        near += close
         counts[r] = count
+        near_counts[r] = near
 
 
 @njit(parallel=True, cache=True)
-def _compact(buf, first, counts, out_first, index):
+def _compact(buf, is_near, first, counts, out_first, index, near_first, near_index):
+    """Copy each row's neighbours from the scratch buffer to the CSR list, and those
+    flagged near to the near list (same order)."""
     for r in prange(counts.shape[0]):
         a = first[r]
         b = out_first[r]
+        w = near_first[r]
         for k in range(counts[r]):
-            index[b + k] = buf[a + k]
+            j = buf[a + k]
+            index[b + k] = j
+            if is_near[a + k]:
+                near_index[w] = j
+                w += 1
 
 
 def _periodic(dim: int, period: np.ndarray | None, box_lo: np.ndarray | None):
@@ -273,10 +384,28 @@ def build_neighbor_list(
     the flow, not the walls. ``period`` (d,) m and ``box_lo`` (d,) m describe periodic
     axes [lo, lo + period); positions must already be wrapped into them.
     """
+    return build_neighbor_lists(position, radius, radius, seed, period, box_lo, allowed)[0]
+
+
+def build_neighbor_lists(
+    position: np.ndarray,
+    radius: float,
+    near_radius: float,
+    seed: np.ndarray | None = None,
+    period: np.ndarray | None = None,
+    box_lo: np.ndarray | None = None,
+    allowed: np.ndarray | None = None,
+) -> tuple[NeighborList, NeighborList]:
+    """The neighbour list within ``radius`` (m) and its part within ``near_radius``
+    (≤ radius), from one scan: the same rows and order as ``build_neighbor_list``
+    followed by ``sub_list`` (arguments as there), without the second pass over the
+    pairs."""
     position = np.ascontiguousarray(position, dtype=np.float64)
     n, dim = position.shape
+    near_radius = min(near_radius, radius)
     period, box_lo = _periodic(dim, period, box_lo)
-    dims, cell, start, order = _bin(position, radius / SPLIT, box_lo, period)
+    grid, cell, start, order = _bin(position, radius / SPLIT, box_lo, period)
+    dims = grid[2]
     if seed is None and allowed is None:
         has_row = np.ones(n, dtype=np.uint8)
     else:
@@ -288,14 +417,19 @@ def build_neighbor_list(
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n)
     counts = np.zeros(n, dtype=np.int64)
+    near_counts = np.zeros(n, dtype=np.int64)
     blocks = []
     for b in range(0, rows.shape[0], BLOCK_ROWS):
         block = rows[b : b + BLOCK_ROWS]
-        bound = _upper_bounds(block, cell, dims, start, period, SPLIT)
+        bound = _upper_bounds(position, block, cell, grid, start, period, SPLIT, radius)
+        bound += 1  # the slot the branch-free scan writes past the last neighbour
         first = np.zeros(block.shape[0], dtype=np.int64)
         np.cumsum(bound[:-1], out=first[1:])
-        buf = np.empty(int(first[-1] + bound[-1]) if block.shape[0] else 0, dtype=np.int32)
+        size = int(first[-1] + bound[-1]) if block.shape[0] else 0
+        buf = np.empty(size, dtype=np.int32)
+        is_near = np.empty(size, dtype=np.uint8)
         found = np.zeros(block.shape[0], dtype=np.int64)
+        found_near = np.zeros(block.shape[0], dtype=np.int64)
         _scan_block(
             position,
             sorted_pos,
@@ -303,23 +437,34 @@ def build_neighbor_list(
             rank,
             block,
             cell,
-            dims,
+            grid,
             start,
             period,
             SPLIT,
             radius,
+            near_radius,
             first,
             buf,
+            is_near,
             found,
+            found_near,
         )
         counts[block] = found
-        blocks.append((block, first, found, buf))
+        near_counts[block] = found_near
+        blocks.append((block, first, found, buf, is_near))
     offset = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=offset[1:])
+    near_offset = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(near_counts, out=near_offset[1:])
     index = np.empty(int(offset[-1]), dtype=np.int32)
-    for block, first, found, buf in blocks:
-        _compact(buf, first, found, offset[block], index)
-    return NeighborList(radius=radius, offset=offset, index=index, period=period)
+    near_index = np.empty(int(near_offset[-1]), dtype=np.int32)
+    for block, first, found, buf, is_near in blocks:
+        _compact(buf, is_near, first, found, offset[block], index, near_offset[block], near_index)
+    full = NeighborList(radius=radius, offset=offset, index=index, period=period)
+    if near_radius >= radius:
+        return full, full
+    near = NeighborList(radius=near_radius, offset=near_offset, index=near_index, period=period)
+    return full, near
 
 
 def locality_order(

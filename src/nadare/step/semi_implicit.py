@@ -41,9 +41,8 @@ from nadare.operators.mps import (
 )
 from nadare.operators.neighbors import (
     NeighborList,
-    build_neighbor_list,
+    build_neighbor_lists,
     locality_order,
-    sub_list,
 )
 from nadare.operators.pressure import (
     PoissonSystem,
@@ -285,10 +284,15 @@ class SemiImplicitStep:
         # Inner wall layers (DUMMY) only complete the number density of the particles in
         # front of them: nothing reads their own rows, so they get none.
         allowed = (particles.kind != Kind.DUMMY).astype(np.uint8)
-        self.neighbors = build_neighbor_list(
-            particles.position, self.radius, seed, self.period, self.box_lo, allowed
+        self.neighbors, self.near = build_neighbor_lists(
+            particles.position,
+            self.radius,
+            self.near_radius,
+            seed,
+            self.period,
+            self.box_lo,
+            allowed,
         )
-        self.near = sub_list(self.neighbors, particles.position, self.near_radius)
         return self.neighbors
 
     def flow_state(self, particles: Particles) -> FlowState:
