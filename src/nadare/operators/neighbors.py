@@ -280,12 +280,11 @@ def _scan_block(
     near_radius,
     first,
     buf,
-    is_near,
     counts,
     near_counts,
 ):
     """Neighbours of rows[r] for r in the block into buf[first[r] …]; counts[r] found,
-    near_counts[r] of them within ``near_radius`` (flagged in ``is_near``).
+    near_counts[r] of them within ``near_radius`` (stored as ~j, i.e. negative).
 
     ``sorted_pos`` are the positions in cell order (``order``); ``rank`` its inverse.
     Each cell row (fixed y, z) of the 5^d block is cut to the x cells the search sphere
@@ -336,8 +335,8 @@ def _scan_block(
                         # Written whether or not it is kept (no branch to mispredict on
                         # the ~50 % of candidates outside): the slot is overwritten by
                         # the next one kept. Each row has one slot more than its bound.
-                        buf[write + count] = order[s]
-                        is_near[write + count] = close
+                        # A near neighbour is stored as ~j (negative), decoded in _compact.
+                        buf[write + count] = order[s] ^ -np.int32(close)
                         count += inside
                         near += close
         counts[r] = count
@@ -345,19 +344,20 @@ def _scan_block(
 
 
 @njit(parallel=True, cache=True)
-def _compact(buf, is_near, first, counts, out_first, index, near_first, near_index):
+def _compact(buf, first, counts, out_first, index, near_first, near_index):
     """Copy each row's neighbours from the scratch buffer to the CSR list, and those
-    flagged near to the near list (same order)."""
+    marked near (stored as ~j) to the near list as well (same order)."""
     for r in prange(counts.shape[0]):
         a = first[r]
         b = out_first[r]
         w = near_first[r]
         for k in range(counts[r]):
             j = buf[a + k]
-            index[b + k] = j
-            if is_near[a + k]:
+            if j < 0:
+                j = ~j
                 near_index[w] = j
                 w += 1
+            index[b + k] = j
 
 
 def _periodic(dim: int, period: np.ndarray | None, box_lo: np.ndarray | None):
@@ -427,7 +427,6 @@ def build_neighbor_lists(
         np.cumsum(bound[:-1], out=first[1:])
         size = int(first[-1] + bound[-1]) if block.shape[0] else 0
         buf = np.empty(size, dtype=np.int32)
-        is_near = np.empty(size, dtype=np.uint8)
         found = np.zeros(block.shape[0], dtype=np.int64)
         found_near = np.zeros(block.shape[0], dtype=np.int64)
         _scan_block(
@@ -445,21 +444,20 @@ def build_neighbor_lists(
             near_radius,
             first,
             buf,
-            is_near,
             found,
             found_near,
         )
         counts[block] = found
         near_counts[block] = found_near
-        blocks.append((block, first, found, buf, is_near))
+        blocks.append((block, first, found, buf))
     offset = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=offset[1:])
     near_offset = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(near_counts, out=near_offset[1:])
     index = np.empty(int(offset[-1]), dtype=np.int32)
     near_index = np.empty(int(near_offset[-1]), dtype=np.int32)
-    for block, first, found, buf, is_near in blocks:
-        _compact(buf, is_near, first, found, offset[block], index, near_offset[block], near_index)
+    for block, first, found, buf in blocks:
+        _compact(buf, first, found, offset[block], index, near_offset[block], near_index)
     full = NeighborList(radius=radius, offset=offset, index=index, period=period)
     if near_radius >= radius:
         return full, full
