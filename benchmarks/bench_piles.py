@@ -70,6 +70,41 @@ def time_steps(base: Path, work: Path, steps: int) -> dict:
     }
 
 
+def floors_on(base: Path) -> dict:
+    """The floor figures (benchmarks/floors.py) on the benchmark's state, one thread: the
+    triad bandwidth, and the step's neighbour list (built as the step builds it, timed)
+    against a bare pass over it."""
+    import numba
+    from floors import pair_loop_rate, triad_bandwidth
+
+    from nadare.io.checkpoint import read_latest
+    from nadare.scenario.build import build_step, check_scenario, resolve
+    from nadare.scenario.load import load_scenario
+
+    numba.set_num_threads(1)
+    s = resolve(load_scenario(base / "scenario.toml"))
+    particles = read_latest(base).particles
+    step = build_step(s, check_scenario(s))
+    step.settings.reorder_every = 0
+    step.update_neighbors(particles)  # warm-up
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        step.update_neighbors(particles)
+        times.append(time.perf_counter() - t0)
+    nb = step.neighbors
+    built = nb.pairs / statistics.median(times)
+    bare = pair_loop_rate(particles.position, nb.offset, nb.index)
+    return {
+        "triad_gb_s": triad_bandwidth() / 1e9,
+        "neighbor_pairs": nb.pairs,
+        "neighbor_build_ms": statistics.median(times) * 1e3,
+        "neighbor_build_mpairs_s": built / 1e6,
+        "bare_pair_loop_mpairs_s": bare / 1e6,
+        "neighbor_build_vs_bare": built / bare,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/nadare-bench-piles"))
@@ -90,6 +125,14 @@ def main() -> None:
     for k, v in sorted(phases.items(), key=lambda kv: -kv[1]):
         print(f"{k:<16}{v:>10.1f}")
     print(f"{'whole step':<16}{med:>10.1f}   (median of {args.repeats} × {args.steps} steps)")
+    floor = floors_on(base)
+    print(
+        f"floors: triad {floor['triad_gb_s']:.1f} GB/s; the step's neighbour list "
+        f"({floor['neighbor_pairs']:,} pairs) built in {floor['neighbor_build_ms']:.1f} ms = "
+        f"{floor['neighbor_build_mpairs_s']:.0f} Mpairs/s, a bare pass over it "
+        f"{floor['bare_pair_loop_mpairs_s']:.0f} Mpairs/s "
+        f"(build / bare = {floor['neighbor_build_vs_bare']:.2f})"
+    )
     out = HERE / "out" / f"bench_piles_{args.label}.json"
     out.parent.mkdir(exist_ok=True)
     record = {
@@ -100,6 +143,7 @@ def main() -> None:
         "state_time_s": args.at,
         "median_ms_per_step": med,
         "median_phases_ms": phases,
+        "floor": floor,
         "runs": runs,
     }
     out.write_text(json.dumps(record, indent=2) + "\n")

@@ -91,6 +91,7 @@ def measure(
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     n = particles.n
     ps = n * steps
+    floor = _floors(particles.position, stepper.neighbors, totals.get("neighbors", 0.0) / steps)
     return {
         "scenario": scenario,
         "spacing_m": spacing,
@@ -109,6 +110,23 @@ def measure(
         "neighbor_pairs_per_particle": stepper.neighbors.pairs / n,
         "peak_rss_mib": rss1 / 1024,
         "state_peak_bytes_per_particle": (rss1 - rss0) * 1024 / n,
+        "floor": floor,
+    }
+
+
+def _floors(position, neighbors, neighbor_s_per_step: float) -> dict:
+    """The floor figures of this run (benchmarks/floors.py) beside what the step did: the
+    neighbour list's build rate against a bare pass over the same list, and the triad
+    bandwidth (after the steps, so that they do not count in the step's peak memory)."""
+    from floors import pair_loop_rate, triad_bandwidth
+
+    bare = pair_loop_rate(position, neighbors.offset, neighbors.index)
+    built = neighbors.pairs / neighbor_s_per_step if neighbor_s_per_step > 0 else 0.0
+    return {
+        "triad_gb_s": triad_bandwidth() / 1e9,
+        "bare_pair_loop_mpairs_s": bare / 1e6,
+        "neighbor_build_mpairs_s": built / 1e6,
+        "neighbor_build_vs_bare": built / bare if bare > 0 else 0.0,
     }
 
 
@@ -163,6 +181,14 @@ def main() -> None:
                 f"CG {row['mean_cg_iterations']:.0f} it, "
                 f"{row['state_peak_bytes_per_particle']:.0f} B/particle, "
                 f"peak {row['peak_rss_mib']:.0f} MiB",
+                flush=True,
+            )
+            f = row["floor"]
+            print(
+                f"{'':8s} floors: triad {f['triad_gb_s']:.1f} GB/s; neighbour list built at "
+                f"{f['neighbor_build_mpairs_s']:.0f} Mpairs/s, a bare pass over it runs at "
+                f"{f['bare_pair_loop_mpairs_s']:.0f} Mpairs/s "
+                f"(build / bare = {f['neighbor_build_vs_bare']:.2f})",
                 flush=True,
             )
     machine = {

@@ -1,0 +1,69 @@
+"""Floor figures measured in the same run as a benchmark (issue 20): what the machine
+can do at best for the two patterns the step is made of.
+
+- ``triad_bandwidth``: the STREAM triad a = b + s·c over arrays far larger than the
+  cache (bytes moved / time: 24 B per element), the memory-bandwidth floor of the CG
+  iterations and of every pass over the particle arrays.
+- ``pair_loop_rate``: a bare pass over a CSR neighbour list that reads each neighbour's
+  position and sums the squared distances — the least work any pair operator does — in
+  pairs per second; the floor of the operators and of the neighbour search (which, on
+  top, visits the candidates it rejects).
+
+Both take the numba thread count that is set when they are called; each returns the
+median of ``repeats`` timed calls after one warm-up.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(parallel=True, cache=True)
+def _triad(a, b, c, s):
+    for i in prange(a.shape[0]):
+        a[i] = b[i] + s * c[i]
+
+
+@njit(parallel=True, cache=True)
+def _pair_pass(position, offset, index, out):
+    dim = position.shape[1]
+    for i in prange(offset.shape[0] - 1):
+        acc = 0.0
+        for a in range(offset[i], offset[i + 1]):
+            j = index[a]
+            r2 = 0.0
+            for k in range(dim):
+                d = position[j, k] - position[i, k]
+                r2 += d * d
+            acc += r2
+        out[i] = acc
+
+
+def _median_time(call, repeats: int) -> float:
+    call()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def triad_bandwidth(mib: int = 256, repeats: int = 5) -> float:
+    """Triad bandwidth (bytes/s) over three float64 arrays of ``mib`` MiB in all."""
+    n = mib * 2**20 // 24
+    a, b, c = np.zeros(n), np.ones(n), np.full(n, 2.0)
+    t = _median_time(lambda: _triad(a, b, c, 3.0), repeats)
+    return 24.0 * n / t
+
+
+def pair_loop_rate(position: np.ndarray, offset: np.ndarray, index: np.ndarray, repeats=5):
+    """Pairs per second of the bare pass over the list (offset, index) at ``position``."""
+    out = np.empty(offset.shape[0] - 1)
+    pos = np.ascontiguousarray(position, dtype=np.float64)
+    t = _median_time(lambda: _pair_pass(pos, offset, index, out), repeats)
+    return index.shape[0] / t
