@@ -2,6 +2,7 @@
 divergence and Laplacian models exact for linear / quadratic fields at interior particles."""
 
 import numpy as np
+import pytest
 
 from nadare.operators.mps import (
     WallPairs,
@@ -13,8 +14,6 @@ from nadare.operators.mps import (
     velocity_divergence,
     viscous_acceleration,
 )
-import pytest
-
 from nadare.operators.neighbors import build_neighbor_list, build_neighbor_lists, sub_list
 from nadare.operators.pressure import (
     applied_laplacian,
@@ -255,6 +254,38 @@ def test_applied_laplacian_and_dirichlet_values(lattice):
     np.testing.assert_allclose(src, expected, rtol=1e-12)
 
 
+def test_cg_stops_at_the_compression_per_step_it_leaves(lattice):
+    """The pressure CG's second stopping rule (docs/numerics.md, "Stopping the pressure
+    solve"): with residual_scale = Δt²/ρ it stops as soon as the largest residual, as the
+    compression per step left unresolved, is ≤ the tolerance — checked against the true
+    residual b − A x recomputed from the coefficients — and before the relative rule
+    alone would; without a scale it is the relative rule."""
+    dim, l0, pts, ref, nb, interior = lattice
+    n = pts.shape[0]
+    active = np.ones(n, np.uint8)
+    unknown = interior.astype(np.uint8)
+    coeff = np.empty(nb.index.shape[0], dtype=np.float32)
+    diag = np.empty(n)
+    assemble_poisson(pts, nb, ref, active, unknown, coeff, diag)
+    rng = np.random.default_rng(3)
+    b = np.where(interior, rng.normal(0.0, 1.0e6, n), 0.0)  # Pa/m², a dam-break scale
+    dt, rho = 1.0e-3, 1000.0
+    scale = dt * dt / rho
+    runs = {}
+    for eps in (0.0, 1.0e-8, 1.0e-10):
+        x = np.zeros(n)
+        it, rel, left = conjugate_gradient(
+            nb.offset, nb.index, coeff, diag, unknown, b, x, 1e-12, 5000, scale if eps else 0.0, eps
+        )
+        # residual of the unknowns: b − A x = b + ⟨∇²x⟩ (A = −Laplacian on the unknowns)
+        true = np.abs(b + applied_laplacian(nb, coeff, diag, unknown, x))[interior].max()
+        runs[eps] = (it, rel, true * scale)
+        if eps:
+            assert left <= eps and true * scale <= 1.0001 * eps
+    assert runs[0.0][1] <= 1e-12
+    assert runs[1.0e-8][0] < runs[1.0e-10][0] < runs[0.0][0]
+
+
 def test_column_cg_solves_the_implicit_viscous_step_like_one_component_at_a_time(lattice):
     """The d velocity components of (I − Δt⟨ν∇²⟩) u* = u + Δt g solved together
     (pressure.conjugate_gradient_columns) satisfy the equation with walls present, and
@@ -283,7 +314,7 @@ def test_column_cg_solves_the_implicit_viscous_step_like_one_component_at_a_time
         for k in range(dim):
             xk = np.ascontiguousarray(u[:, k])
             bk = np.ascontiguousarray(b[:, k])
-            it_k, _ = conjugate_gradient(
+            it_k, _, _ = conjugate_gradient(
                 nb.offset, nb.index, coeff, diag, unknown, bk, xk, tol, 5000
             )
             assert it_k == it[k]  # the same recurrence, column by column

@@ -178,16 +178,18 @@ def _matvec(ptr, col, val, diag, x, out):
 
 @njit(parallel=True, cache=True)
 def _step_residual(x, r, p, q, inv, z, alpha):
-    """x += αp, r −= αq, z = M⁻¹r; returns (r·r, r·z) (one parallel pass)."""
+    """x += αp, r −= αq, z = M⁻¹r; returns (r·r, r·z, max|r|) (one parallel pass)."""
     rr = 0.0
     rz = 0.0
+    rmax = 0.0
     for i in prange(x.shape[0]):
         x[i] += alpha * p[i]
         r[i] -= alpha * q[i]
         z[i] = r[i] * inv[i]
         rr += r[i] * r[i]
         rz += r[i] * z[i]
-    return rr, rz
+        rmax = max(rmax, abs(r[i]))
+    return rr, rz, rmax
 
 
 @njit(parallel=True, cache=True)
@@ -197,13 +199,18 @@ def _update_direction(p, z, beta):
 
 
 @njit(cache=True)
-def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter):
+def conjugate_gradient(
+    offset, index, coeff, diag, unknown, b, x, tol, max_iter, residual_scale=0.0, scaled_tol=0.0
+):
     """Jacobi-preconditioned CG on the system of the unknowns; ``x`` is the warm start and
     result (entries that are not unknowns are set to 0).
 
     The neighbour-list system is first compacted to its unknowns (_compact). Stops when
-    ‖r‖ ≤ tol ‖b‖. Three parallel passes per iteration (fused reductions).
-    Returns (iterations, relative residual).
+    ‖r‖₂ ≤ tol ‖b‖₂, or, with ``residual_scale`` > 0, when ‖r‖∞ · residual_scale ≤
+    ``scaled_tol`` (the pressure equation's residual as the compression per step that it
+    leaves unresolved: residual_scale = Δt²/ρ; docs/numerics.md, "Stopping the pressure
+    solve"). Three parallel passes per iteration (fused reductions).
+    Returns (iterations, relative residual, ‖r‖∞ · residual_scale).
     """
     rows, ptr, col, val, dl, _ = _compact(offset, index, coeff, diag, unknown)
     m = rows.shape[0]
@@ -219,7 +226,7 @@ def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter)
         bb += bl[r] * bl[r]
     x[:] = 0.0
     if bb == 0.0:
-        return 0, 0.0
+        return 0, 0.0, 0.0
     bnorm = np.sqrt(bb)
     res = np.empty(m)
     q = np.empty(m)
@@ -227,27 +234,32 @@ def conjugate_gradient(offset, index, coeff, diag, unknown, b, x, tol, max_iter)
     _matvec(ptr, col, val, dl, xl, q)
     rr = 0.0
     rz = 0.0
+    rmax = 0.0
     for r in range(m):
         res[r] = bl[r] - q[r]
         z[r] = res[r] * inv[r]
         rr += res[r] * res[r]
         rz += res[r] * z[r]
+        rmax = max(rmax, abs(res[r]))
     p = z.copy()
     rel = np.sqrt(rr) / bnorm
+    scaled = rmax * residual_scale
+    use_scaled = residual_scale > 0.0
     it = 0
-    while rel > tol and it < max_iter:
+    while rel > tol and not (use_scaled and scaled <= scaled_tol) and it < max_iter:
         pq = _matvec(ptr, col, val, dl, p, q)
         alpha = rz / pq
-        rr, rz_new = _step_residual(xl, res, p, q, inv, z, alpha)
+        rr, rz_new, rmax = _step_residual(xl, res, p, q, inv, z, alpha)
         it += 1
         rel = np.sqrt(rr) / bnorm
-        if rel <= tol:
+        scaled = rmax * residual_scale
+        if rel <= tol or (use_scaled and scaled <= scaled_tol):
             break
         _update_direction(p, z, rz_new / rz)
         rz = rz_new
     for r in range(m):
         x[rows[r]] = xl[r]
-    return it, rel
+    return it, rel, scaled
 
 
 @njit(parallel=True, cache=True)
@@ -436,6 +448,10 @@ class PoissonSystem:
     rhs: np.ndarray
     #: known pressures (Pa) of the Dirichlet particles (0 at the unknowns); None: all 0
     dirichlet: np.ndarray | None = None
+    #: Δt²/ρ (m³·s²/kg): a residual r_i (Pa/m²) times this is the compression per step
+    #: (the relative number-density change) that the solve leaves unresolved at i;
+    #: 0: unknown (the solvers then use their relative criterion only)
+    residual_scale: float = 0.0
 
     @property
     def size(self) -> int:

@@ -31,11 +31,18 @@ class PressureSolver(Protocol):
 
 @dataclass
 class JacobiCG:
+    """Jacobi-CG that stops at ‖r‖ ≤ ``tolerance`` ‖b‖ or, with ``compression_tolerance``
+    > 0 and a system that knows its Δt²/ρ, when the compression per step left unresolved
+    (‖r‖∞ Δt²/ρ) is at most ``compression_tolerance`` (docs/numerics.md, "Stopping the
+    pressure solve")."""
+
     tolerance: float
     max_iterations: int
+    compression_tolerance: float = 0.0
 
     def solve(self, system: PoissonSystem, x: np.ndarray) -> SolveResult:
-        it, rel = conjugate_gradient(
+        scale = system.residual_scale if self.compression_tolerance > 0.0 else 0.0
+        it, rel, compression = conjugate_gradient(
             system.offset,
             system.index,
             system.coeff,
@@ -45,14 +52,23 @@ class JacobiCG:
             x,
             self.tolerance,
             self.max_iterations,
+            scale,
+            self.compression_tolerance,
         )
-        return SolveResult(int(it), float(rel), bool(rel <= self.tolerance))
+        converged = rel <= self.tolerance or (
+            scale > 0.0 and compression <= self.compression_tolerance
+        )
+        return SolveResult(int(it), float(rel), bool(converged))
 
 
 @dataclass
 class AMGCG:
+    """scipy CG with a pyamg preconditioner; the relative criterion only (a
+    ``compression_tolerance`` is accepted and not used)."""
+
     tolerance: float
     max_iterations: int
+    compression_tolerance: float = 0.0
 
     def solve(self, system: PoissonSystem, x: np.ndarray) -> SolveResult:
         import pyamg
@@ -90,7 +106,9 @@ class AMGCG:
 SOLVERS = {"cg": JacobiCG, "amg": AMGCG}
 
 
-def make_solver(name: str, tolerance: float, max_iterations: int) -> PressureSolver:
+def make_solver(
+    name: str, tolerance: float, max_iterations: int, compression_tolerance: float = 0.0
+) -> PressureSolver:
     """The pressure solver registered as ``name``."""
     try:
         cls = SOLVERS[name]
@@ -98,4 +116,8 @@ def make_solver(name: str, tolerance: float, max_iterations: int) -> PressureSol
         raise ValueError(
             f"unknown pressure solver {name!r}; choose from {sorted(SOLVERS)}"
         ) from None
-    return cls(tolerance=tolerance, max_iterations=max_iterations)
+    return cls(
+        tolerance=tolerance,
+        max_iterations=max_iterations,
+        compression_tolerance=compression_tolerance,
+    )

@@ -494,7 +494,12 @@ def build_step(s: Scenario, geo: Geometry) -> SemiImplicitStep:
         box_lo=np.zeros(s.dimension),
     )
     rheology = build_rheology(s)
-    solver = make_solver(num.pressure_solver, num.pressure_tolerance, num.pressure_max_iterations)
+    solver = make_solver(
+        num.pressure_solver,
+        num.pressure_tolerance,
+        num.pressure_max_iterations,
+        num.pressure_compression_tolerance,
+    )
     collision = Collision(num.collision_distance * num.spacing_m, num.collision_restitution)
     return SemiImplicitStep(geo.reference, settings, rheology, solver, collision, build_erosion(s))
 

@@ -623,6 +623,12 @@ class Numerics(Strict):
     wall_mirror_beta_max: NonNegative = 6.0
     pressure_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1.0e-8
     pressure_max_iterations: Annotated[Int, Field(ge=1)] = 5000
+    pressure_compression_tolerance: Annotated[float, Field(ge=0, lt=1)] = Field(
+        default=1.0e-7,
+        description="the pressure solve also stops when the compression per step it "
+        "leaves unresolved, max|r| Δt²/ρ, is at most this (relative number density; "
+        "0: only pressure_tolerance; docs/numerics.md, 'Stopping the pressure solve')",
+    )
     on_unconverged: Literal["fail", "warn"] = Field(
         default="fail",
         description="a pressure solve that does not reach pressure_tolerance within "

@@ -156,7 +156,9 @@ def run_warnings(s: Scenario, tot: Totals) -> list[str]:
     if tot.unconverged_steps:
         out.append(
             f"the pressure solve did not reach numerics.pressure_tolerance = "
-            f"{s.numerics.pressure_tolerance:g} in {tot.unconverged_steps} of {tot.steps} "
+            f"{s.numerics.pressure_tolerance:g} or pressure_compression_tolerance = "
+            f"{s.numerics.pressure_compression_tolerance:g} in {tot.unconverged_steps} of "
+            f"{tot.steps} "
             f"steps (numerics.pressure_max_iterations = {s.numerics.pressure_max_iterations})"
         )
     return out

@@ -278,7 +278,8 @@ class Simulation:
         raise SimulationFailed(
             f"the pressure solve did not converge: residual {info.residual:.3g} after "
             f"{info.iterations} iterations (numerics.pressure_tolerance, "
-            'numerics.pressure_max_iterations; numerics.on_unconverged = "warn" goes on)',
+            "numerics.pressure_compression_tolerance, numerics.pressure_max_iterations; "
+            'numerics.on_unconverged = "warn" goes on)',
             self.step,
             self.time,
         )

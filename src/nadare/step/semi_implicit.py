@@ -419,7 +419,10 @@ class SemiImplicitStep:
             # so make the source consistent (zero mean) and fix the gauge after the solve.
             rhs[unknown_mask] -= rhs[unknown_mask].mean()
         nb = self.neighbors
-        return PoissonSystem(nb.offset, nb.index, coeff, diag, fs.unknown, rhs, dirichlet)
+        scale = dt * dt / self.settings.density  # residual → compression per step
+        return PoissonSystem(
+            nb.offset, nb.index, coeff, diag, fs.unknown, rhs, dirichlet, residual_scale=scale
+        )
 
     def poisson_matrix(self, r_star, fs: FreeSurface) -> tuple[np.ndarray, np.ndarray]:
         """The pair coefficients a_ij = 2d/(λ n0) w(r_ij) (eq 12; float32, per neighbour
