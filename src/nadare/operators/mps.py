@@ -342,13 +342,15 @@ def structure_forces(
     n, dim = position.shape
     offset, index, period = nb.offset, nb.index, nb.period
     re_density, re_laplacian = ref.re_density, ref.re_laplacian
-    part = np.zeros((n, n_structures, 2, dim))
+    # One partial sum per fluid particle (not per particle: the walls are most of n),
+    # summed in the order of i as before, so the result is the same to the last bit.
+    rows = np.flatnonzero(is_fluid)
+    part = np.zeros((rows.shape[0], n_structures, 2, dim))
     cg = dim / ref.n0_density
     stress = stress_moment > 0.0
     cv = 2.0 / stress_moment if stress else 2.0 * dim / (ref.lambda_laplacian * ref.n0_laplacian)
-    for i in prange(n):
-        if not is_fluid[i]:
-            continue
+    for q in prange(rows.shape[0]):
+        i = rows[q]
         e = np.empty(dim)
         for a in range(offset[i], offset[i + 1]):
             j = index[a]
@@ -360,7 +362,7 @@ def structure_forces(
                 pj = pressure[j] if active[j] else 0.0
                 f = volume * cg * (pressure[i] + pj) / (r * r) * weight(r, re_density)
                 for k in range(dim):
-                    part[i, s, 0, k] += f * _delta(position, i, j, k, period)
+                    part[q, s, 0, k] += f * _delta(position, i, j, k, period)
             if r < re_laplacian:
                 w = cv * weight(r, re_laplacian)
                 w *= pair_viscosity(nu, i, j, is_fluid, wall)
@@ -370,10 +372,10 @@ def structure_forces(
                     for k in range(dim):
                         proj += velocity[i, k] * e[k]
                     for k in range(dim):
-                        part[i, s, 1, k] += density * volume * w * proj * e[k]
+                        part[q, s, 1, k] += density * volume * w * proj * e[k]
                 else:
                     for k in range(dim):
-                        part[i, s, 1, k] += density * volume * w * velocity[i, k]
+                        part[q, s, 1, k] += density * volume * w * velocity[i, k]
     return part.sum(axis=0)
 
 

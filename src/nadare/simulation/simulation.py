@@ -228,6 +228,8 @@ class Simulation:
         p, s = self.particles, self.settings
         for name in ("position", "velocity", "pressure"):
             values = getattr(p, name)
+            if np.isfinite(values).all():  # the usual case: one pass, no per-row reduction
+                continue
             bad = ~np.isfinite(values.reshape(p.n, -1 if p.n else 1)).all(axis=1)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
@@ -237,11 +239,12 @@ class Simulation:
                     self.step,
                     self.time,
                 )
-        fluid = p.kind == Kind.FLUID
+        fluid = np.flatnonzero(p.kind == Kind.FLUID)
         lo, hi = s.bounds
-        out = fluid & ((p.position < lo).any(axis=1) | (p.position > hi).any(axis=1))
+        pos = p.position[fluid]
+        out = (pos < lo).any(axis=1) | (pos > hi).any(axis=1)
         if out.any():
-            i = int(np.flatnonzero(out)[0])
+            i = int(fluid[np.flatnonzero(out)[0]])
             raise SimulationFailed(
                 f"{int(out.sum())} fluid particles left the domain "
                 f"(first: id {int(p.id[i])} at {np.round(p.position[i], 4).tolist()} m, "
