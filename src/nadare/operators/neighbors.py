@@ -5,12 +5,12 @@ scans the 5^d surrounding cells (42 % fewer candidates than 3^d cells of edge
 ``radius`` in 3D) over cell-sorted positions, so the inner loop streams through memory.
 Each row of cells (fixed y, z) is cut to the x cells that the search sphere reaches,
 which makes it one contiguous run of sorted particles and leaves out the corners of
-the block (in 3D about a third of the candidates). The list is built in one scan, and
-the short-radius list of the step (``near``) is flagged in the same scan: rows are
-processed in blocks, each block writes into a scratch buffer sized by an exact upper
-bound (the occupancy of the scanned cells), then the block is compacted. Neighbour
-order follows the cells (x fastest) and, within a cell, the stable sort —
-deterministic and independent of the thread count.
+the block (on the piles state 2.74 M candidates instead of 3.76 M). The list is built
+in one scan, and the short-radius list of the step (``near``) is flagged in the same
+scan: rows are processed in blocks, each block writes into a scratch buffer sized by
+an exact upper bound (the occupancy of the scanned cells), then the block is
+compacted. Neighbour order follows the cells (x fastest) and, within a cell, the
+stable sort — deterministic and independent of the thread count.
 The same code serves 2D and 3D (in 2D the third cell index is always 0). Periodic axes
 wrap the cell index and use minimum-image distances.
 """
