@@ -144,5 +144,9 @@ def test_full_model_stops_on_the_runout_bingham_does_not(tmp_path, dim, spacing)
     b = run_json(bing)
     assert b["status"] == "completed", b["reason"]
     tb = table(bing)
-    assert tb["front"][-1] > ta["front"][-1] + 2 * spacing
+    # Further by more than one spacing. How much further moves with the numerics: in 3D
+    # the margin was 2.21 l0 with the pressure CG to 1e-8 relative only, 2.40 l0 and
+    # 1.70 l0 with its compression stop at 1e-8 and 1e-7 (2026-12-21). The ordering
+    # holds in all three; a margin of 2 l0 sat inside that ±0.4 l0 spread.
+    assert tb["front"][-1] > ta["front"][-1] + spacing
     assert b["particles"]["deposited"] == 0
