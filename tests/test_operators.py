@@ -230,17 +230,24 @@ def test_surface_normal_stress_is_exact_for_linear_velocity(lattice):
     np.testing.assert_allclose(full - half, bulk * (nu / 2) * trace, atol=1e-12)
 
 
+def _interior_poisson(lattice):
+    """The PPE of the lattice with its interior particles as unknowns (all active):
+    (n, unknown, coeff, diag)."""
+    dim, l0, pts, ref, nb, interior = lattice
+    n = pts.shape[0]
+    unknown = interior.astype(np.uint8)
+    coeff = np.empty(nb.index.shape[0], dtype=np.float32)
+    diag = np.empty(n)
+    assemble_poisson(pts, nb, ref, np.ones(n, np.uint8), unknown, coeff, diag)
+    return n, unknown, coeff, diag
+
+
 def test_applied_laplacian_and_dirichlet_values(lattice):
     """⟨∇²p⟩ from the assembled PPE coefficients is exact for p = x² at the interior, and
     for Dirichlet values (zero at the unknowns) it is Σ_j a_ij v_j over the neighbours that
     are not unknowns: the term they add to the right-hand side."""
     dim, l0, pts, ref, nb, interior = lattice
-    n = pts.shape[0]
-    active = np.ones(n, np.uint8)
-    unknown = interior.astype(np.uint8)
-    coeff = np.empty(nb.index.shape[0], dtype=np.float32)
-    diag = np.empty(n)
-    assemble_poisson(pts, nb, ref, active, unknown, coeff, diag)
+    n, unknown, coeff, diag = _interior_poisson(lattice)
     p = pts[:, 0] ** 2
     lap = applied_laplacian(nb, coeff, diag, unknown, p)
     np.testing.assert_allclose(lap[interior], 2.0, rtol=1e-6)  # float32 coefficients
@@ -261,12 +268,7 @@ def test_cg_stops_at_the_compression_per_step_it_leaves(lattice):
     residual b − A x recomputed from the coefficients — and before the relative rule
     alone would; without a scale it is the relative rule."""
     dim, l0, pts, ref, nb, interior = lattice
-    n = pts.shape[0]
-    active = np.ones(n, np.uint8)
-    unknown = interior.astype(np.uint8)
-    coeff = np.empty(nb.index.shape[0], dtype=np.float32)
-    diag = np.empty(n)
-    assemble_poisson(pts, nb, ref, active, unknown, coeff, diag)
+    n, unknown, coeff, diag = _interior_poisson(lattice)
     rng = np.random.default_rng(3)
     b = np.where(interior, rng.normal(0.0, 1.0e6, n), 0.0)  # Pa/m², a dam-break scale
     dt, rho = 1.0e-3, 1000.0
