@@ -214,6 +214,35 @@ def _prune_axes(dims, period, reach):
     )
 
 
+@njit(cache=True, inline="always")
+def _row_cells(xi0, xi1, gz2, y, z, grid, x0, nx, qx, qy, radius2):
+    """(xa, xb, base) of the cell row (y, z): the x cells [xa, xb] of the block that the
+    sphere around (xi0, xi1, ·) reaches (xb < xa: none; ``gz2`` the squared distance to
+    the row's z slab) and the linear index offset of the row."""
+    origin, edge, dims = grid
+    gy = _gap(xi1, origin[1], edge[1], y, qy)
+    xa, xb = _x_cells(xi0, gy * gy + gz2, origin[0], edge[0], x0, nx, qx, radius2)
+    return xa, xb, dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
+
+
+@njit(cache=True, inline="always")
+def _runs(xa, xb, px):
+    """How many contiguous runs of sorted particles the cells [xa, xb] of a row are: one,
+    or one per cell on a periodic x axis (the cell index wraps); 0 when empty."""
+    if xb < xa:
+        return 0
+    return xb - xa + 1 if px else 1
+
+
+@njit(cache=True, inline="always")
+def _run(start, xa, xb, base, k, px, nx_cells):
+    """[s0, s1): the sorted particles of run k of the cells [xa, xb] of a row."""
+    if not px:
+        return start[xa + base], start[xb + base + 1]
+    c = ((xa + k) % nx_cells) + base
+    return start[c], start[c + 1]
+
+
 @njit(parallel=True, cache=True)
 def _upper_bounds(position, rows, cell, grid, start, period, reach, radius):
     """Occupancy of the cells each row scans (_scan_block's ranges): an upper bound of its
@@ -235,17 +264,10 @@ def _upper_bounds(position, rows, cell, grid, start, period, reach, radius):
         for z in range(z0, z0 + nz):
             gz = _gap(xi2, origin[2], edge[2], z, qz and dim == 3)
             for y in range(y0, y0 + ny):
-                gy = _gap(xi1, origin[1], edge[1], y, qy)
-                xa, xb = _x_cells(xi0, gy * gy + gz * gz, origin[0], edge[0], x0, nx, qx, radius2)
-                base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
-                if xb < xa:
-                    continue
-                if not px:
-                    total += start[xb + base + 1] - start[xa + base]
-                    continue
-                for x in range(xa, xb + 1):
-                    c = (x % dims[0]) + base
-                    total += start[c + 1] - start[c]
+                xa, xb, base = _row_cells(xi0, xi1, gz * gz, y, z, grid, x0, nx, qx, qy, radius2)
+                for k in range(_runs(xa, xb, px)):
+                    s0, s1 = _run(start, xa, xb, base, k, px, dims[0])
+                    total += s1 - s0
         bound[r] = total
     return bound
 
@@ -314,18 +336,9 @@ def _scan_block(
         for z in range(z0, z0 + nz):
             gz = _gap(xi2, origin[2], edge[2], z, qz and dim == 3)
             for y in range(y0, y0 + ny):
-                gy = _gap(xi1, origin[1], edge[1], y, qy)
-                xa, xb = _x_cells(xi0, gy * gy + gz * gz, origin[0], edge[0], x0, nx, qx, radius2)
-                if xb < xa:
-                    continue
-                base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
-                runs = 1 if not px else xb - xa + 1
-                for k in range(runs):
-                    if not px:
-                        s0, s1 = start[xa + base], start[xb + base + 1]
-                    else:
-                        c = ((xa + k) % dims[0]) + base
-                        s0, s1 = start[c], start[c + 1]
+                xa, xb, base = _row_cells(xi0, xi1, gz * gz, y, z, grid, x0, nx, qx, qy, radius2)
+                for k in range(_runs(xa, xb, px)):
+                    s0, s1 = _run(start, xa, xb, base, k, px, dims[0])
                     for s in range(s0, s1):
                         if s == own:
                             continue
@@ -402,7 +415,8 @@ def build_neighbor_lists(
     pairs."""
     position = np.ascontiguousarray(position, dtype=np.float64)
     n, dim = position.shape
-    near_radius = min(near_radius, radius)
+    same = near_radius >= radius  # the near list is the list itself
+    near_radius = 0.0 if same else near_radius  # then the scan marks none
     period, box_lo = _periodic(dim, period, box_lo)
     grid, cell, start, order = _bin(position, radius / SPLIT, box_lo, period)
     dims = grid[2]
@@ -459,7 +473,7 @@ def build_neighbor_lists(
     for block, first, found, buf in blocks:
         _compact(buf, first, found, offset[block], index, near_offset[block], near_index)
     full = NeighborList(radius=radius, offset=offset, index=index, period=period)
-    if near_radius >= radius:
+    if same:
         return full, full
     near = NeighborList(radius=near_radius, offset=near_offset, index=near_index, period=period)
     return full, near
