@@ -198,6 +198,13 @@ def _update_direction(p, z, beta):
         p[i] = z[i] + beta * p[i]
 
 
+@njit(cache=True, inline="always")
+def _compression_left(rmax, residual_scale):
+    """‖r‖∞ · residual_scale, the compression per step the solve leaves; +inf when the
+    scale is unknown (≤ 0), so that the second stopping rule never fires."""
+    return rmax * residual_scale if residual_scale > 0.0 else np.inf
+
+
 @njit(cache=True)
 def conjugate_gradient(
     offset, index, coeff, diag, unknown, b, x, tol, max_iter, residual_scale=0.0, scaled_tol=0.0
@@ -210,7 +217,7 @@ def conjugate_gradient(
     ``scaled_tol`` (the pressure equation's residual as the compression per step that it
     leaves unresolved: residual_scale = Δt²/ρ; docs/numerics.md, "Stopping the pressure
     solve"). Three parallel passes per iteration (fused reductions).
-    Returns (iterations, relative residual, ‖r‖∞ · residual_scale).
+    Returns (iterations, relative residual, ‖r‖∞ · residual_scale — +inf without a scale).
     """
     rows, ptr, col, val, dl, _ = _compact(offset, index, coeff, diag, unknown)
     m = rows.shape[0]
@@ -243,23 +250,22 @@ def conjugate_gradient(
         rmax = max(rmax, abs(res[r]))
     p = z.copy()
     rel = np.sqrt(rr) / bnorm
-    scaled = rmax * residual_scale
-    use_scaled = residual_scale > 0.0
+    left = _compression_left(rmax, residual_scale)
     it = 0
-    while rel > tol and not (use_scaled and scaled <= scaled_tol) and it < max_iter:
+    while not (rel <= tol or left <= scaled_tol) and it < max_iter:
         pq = _matvec(ptr, col, val, dl, p, q)
         alpha = rz / pq
         rr, rz_new, rmax = _step_residual(xl, res, p, q, inv, z, alpha)
         it += 1
         rel = np.sqrt(rr) / bnorm
-        scaled = rmax * residual_scale
-        if rel <= tol or (use_scaled and scaled <= scaled_tol):
+        left = _compression_left(rmax, residual_scale)
+        if rel <= tol or left <= scaled_tol:
             break
         _update_direction(p, z, rz_new / rz)
         rz = rz_new
     for r in range(m):
         x[rows[r]] = xl[r]
-    return it, rel, scaled
+    return it, rel, left
 
 
 @njit(parallel=True, cache=True)

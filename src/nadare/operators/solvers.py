@@ -55,9 +55,7 @@ class JacobiCG:
             scale,
             self.compression_tolerance,
         )
-        converged = rel <= self.tolerance or (
-            scale > 0.0 and compression <= self.compression_tolerance
-        )
+        converged = rel <= self.tolerance or compression <= self.compression_tolerance
         return SolveResult(int(it), float(rel), bool(converged))
 
 
