@@ -75,7 +75,7 @@ def floors_on(base: Path) -> dict:
     triad bandwidth, and the step's neighbour list (built as the step builds it, timed)
     against a bare pass over it."""
     import numba
-    from floors import pair_loop_rate, triad_bandwidth
+    from floors import figures
 
     from nadare.io.checkpoint import read_latest
     from nadare.scenario.build import build_step, check_scenario, resolve
@@ -92,17 +92,7 @@ def floors_on(base: Path) -> dict:
         t0 = time.perf_counter()
         step.update_neighbors(particles)
         times.append(time.perf_counter() - t0)
-    nb = step.neighbors
-    built = nb.pairs / statistics.median(times)
-    bare = pair_loop_rate(particles.position, nb.offset, nb.index)
-    return {
-        "triad_gb_s": triad_bandwidth() / 1e9,
-        "neighbor_pairs": nb.pairs,
-        "neighbor_build_ms": statistics.median(times) * 1e3,
-        "neighbor_build_mpairs_s": built / 1e6,
-        "bare_pair_loop_mpairs_s": bare / 1e6,
-        "neighbor_build_vs_bare": built / bare,
-    }
+    return figures(particles.position, step.neighbors, statistics.median(times))
 
 
 def main() -> None:

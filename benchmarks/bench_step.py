@@ -115,19 +115,11 @@ def measure(
 
 
 def _floors(position, neighbors, neighbor_s_per_step: float) -> dict:
-    """The floor figures of this run (benchmarks/floors.py) beside what the step did: the
-    neighbour list's build rate against a bare pass over the same list, and the triad
-    bandwidth (after the steps, so that they do not count in the step's peak memory)."""
-    from floors import pair_loop_rate, triad_bandwidth
+    """The floor figures of this run (benchmarks/floors.py) beside what the step did,
+    measured after the steps so that they do not count in the step's peak memory."""
+    from floors import figures
 
-    bare = pair_loop_rate(position, neighbors.offset, neighbors.index)
-    built = neighbors.pairs / neighbor_s_per_step if neighbor_s_per_step > 0 else 0.0
-    return {
-        "triad_gb_s": triad_bandwidth() / 1e9,
-        "bare_pair_loop_mpairs_s": bare / 1e6,
-        "neighbor_build_mpairs_s": built / 1e6,
-        "neighbor_build_vs_bare": built / bare if bare > 0 else 0.0,
-    }
+    return figures(position, neighbors, neighbor_s_per_step)
 
 
 def main() -> None:

@@ -67,3 +67,19 @@ def pair_loop_rate(position: np.ndarray, offset: np.ndarray, index: np.ndarray, 
     pos = np.ascontiguousarray(position, dtype=np.float64)
     t = _median_time(lambda: _pair_pass(pos, offset, index, out), repeats)
     return index.shape[0] / t
+
+
+def figures(position: np.ndarray, neighbors, build_seconds: float) -> dict:
+    """The floor figures beside a neighbour list (``neighbors``: offset, index, pairs)
+    that took ``build_seconds`` to build: the triad bandwidth (GB/s), the bare pass over
+    the list and the build, both in Mpairs/s, and build / bare."""
+    bare = pair_loop_rate(position, neighbors.offset, neighbors.index)
+    built = neighbors.pairs / build_seconds if build_seconds > 0 else 0.0
+    return {
+        "triad_gb_s": triad_bandwidth() / 1e9,
+        "neighbor_pairs": neighbors.pairs,
+        "neighbor_build_ms": build_seconds * 1e3,
+        "bare_pair_loop_mpairs_s": bare / 1e6,
+        "neighbor_build_mpairs_s": built / 1e6,
+        "neighbor_build_vs_bare": built / bare if bare > 0 else 0.0,
+    }
