@@ -339,7 +339,7 @@ def structure_forces(
     ``stress_moment`` κ > 0, ρ V (2/κ) ν_iw w (u_i·e_ij) e_ij for the stress-divergence
     operator (operators/viscous.py).
     """
-    n, dim = position.shape
+    dim = position.shape[1]
     offset, index, period = nb.offset, nb.index, nb.period
     re_density, re_laplacian = ref.re_density, ref.re_laplacian
     # One partial sum per fluid particle (not per particle: the walls are most of n),

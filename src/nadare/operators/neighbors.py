@@ -514,8 +514,9 @@ def _sub_fill(position, nb, radius, sub_offset, sub_index):
 def sub_list(neighbors: NeighborList, position: np.ndarray, radius: float) -> NeighborList:
     """The pairs of ``neighbors`` closer than ``radius`` (m, ≤ its radius), same rows.
 
-    Operators with the short radius (number density, gradient, divergence at re = 2.1 l0)
-    read this instead of the Laplacian's list (re = 3.1 l0 in 3D: ~3.2× the pairs).
+    A second pass over a built list. The step gets its short-radius list from the scan
+    itself (``build_neighbor_lists``), which gives exactly this; it is kept for lists
+    built without one, and as the reference the tests hold that scan to.
     """
     if radius >= neighbors.radius:
         return neighbors
