@@ -691,6 +691,11 @@ class Output(Strict):
     pressure_levels_kpa: list[Positive] = [1.0, 10.0, 30.0]
     thickness_levels_m: list[Positive] = [0.1, 0.5, 1.0]
     speed_levels_m_s: list[Positive] = [1.0, 5.0, 10.0]
+    map_extent: Literal["flow", "dem"] = Field(
+        default="flow",
+        description="what the map figures show: 'flow' zooms to the cells the flow "
+        "reached (a margin around them, the whole DEM as an inset), 'dem' the whole DEM",
+    )
 
     @field_validator("path_m")
     @classmethod
