@@ -208,12 +208,25 @@ def read_dem(path, crop: tuple[float, float, float, float] | None = None) -> Ras
     return Raster(data, transform, crs, out_driver, path)
 
 
-def write_raster(path, data: np.ndarray, like: Raster, nodata=-9999.0, dtype="float32") -> Path:
+def write_raster(
+    path,
+    data: np.ndarray,
+    like: Raster,
+    nodata=-9999.0,
+    dtype="float32",
+    *,
+    description: str | None = None,
+    units: str | None = None,
+) -> Path:
     """Write ``data`` (like.data's shape, row 0 = north) on like's grid, CRS and format.
 
     NaN -> ``nodata``. The suffix is set to the driver's (.tif / .asc; .tiff is kept).
-    GeoTIFF: deflate-compressed. ASCII grid: a .prj sidecar (full WKT) when the CRS is known,
-    and a stale .prj removed when it is not. Returns the written path.
+    GeoTIFF: deflate-compressed; ``description`` (what the values are, e.g. "peak
+    pressure") and ``units`` (e.g. "kPa") become band 1's description and unit and the
+    dataset tags ``quantity`` / ``units``, with ``source`` = "nadare <version>" (QGIS and
+    ``gdalinfo`` show them). ASCII grid: a .prj sidecar (full WKT) when the CRS is known,
+    and a stale .prj removed when it is not; the format holds no tags, so ``description``
+    and ``units`` are not written. Returns the written path.
     """
     path = Path(path)
     data = np.asarray(data, dtype=np.float64)
@@ -243,6 +256,18 @@ def write_raster(path, data: np.ndarray, like: Raster, nodata=-9999.0, dtype="fl
     try:
         with rasterio.open(path, "w", **profile) as ds:
             ds.write(out, 1)
+            if like.driver == "GTiff":
+                # stored in the GeoTIFF's GDAL metadata tag (no .aux.xml sidecar)
+                from nadare import __version__
+
+                tags = {"source": f"nadare {__version__}"}
+                if description:
+                    ds.set_band_description(1, description)
+                    tags["quantity"] = description
+                if units:
+                    ds.set_band_unit(1, units)
+                    tags["units"] = units
+                ds.update_tags(**tags)
     except RasterioError as exc:
         raise GisError(f"{path}: could not write the raster ({exc})") from exc
     if like.driver == "AAIGrid":
