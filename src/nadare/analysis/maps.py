@@ -1,5 +1,7 @@
 """Georeferenced map figures: a field (peak thickness, velocity, pressure…) over a hillshade.
 
+A map shows the whole DEM, or a ``view`` box (``flow_view``: where the flow went, with a
+margin) with the whole DEM as a small inset in a corner and the box outlined on it.
 Uses matplotlib Figure objects with the Agg canvas only (no pyplot global state).
 """
 
@@ -17,7 +19,10 @@ from matplotlib.figure import Figure
 
 from nadare.io.gis import Raster, crs_label
 
-__all__ = ["hillshade", "plot_map"]
+__all__ = ["flow_view", "hillshade", "map_figure", "plot_map"]
+
+#: (xmin, ymin, xmax, ymax) of a map view, in the DEM's CRS (m).
+Box = tuple[float, float, float, float]
 
 
 def _slope_component(z: np.ndarray, axis: int, h: float) -> np.ndarray:
@@ -101,9 +106,9 @@ def _draw_geometries(ax, outlines, lines, points) -> bool:
     return legend
 
 
-def _frame(ax, dem: Raster, title: str) -> None:
-    """Georeferenced axes: the DEM's extent, equal aspect, metres, the CRS in a corner."""
-    xmin, ymin, xmax, ymax = dem.bounds
+def _frame(ax, dem: Raster, title: str, view: Box) -> None:
+    """Georeferenced axes: the ``view`` box, equal aspect, metres, the CRS in a corner."""
+    xmin, ymin, xmax, ymax = view
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")
@@ -162,6 +167,140 @@ def _points_of(geom) -> np.ndarray:
     return np.asarray(geom.coords)[:, :2]
 
 
+def flow_view(
+    dem: Raster,
+    where: np.ndarray | None,
+    geometries: Iterable = (),
+    margin: float = 0.2,
+    min_cells: float = 5.0,
+) -> Box | None:
+    """The box a map zooms to: the bounding box of the cells where ``where`` is True
+    (dem.data's shape, row 0 = north) and of the ``geometries`` (shapely, the run's
+    CRS), grown on every side by ``margin`` × its larger side and by at least
+    ``min_cells`` cells, clipped to the DEM: (xmin, ymin, xmax, ymax) in m. None when
+    there is nothing to zoom to or the box is the whole DEM (then the map shows it)."""
+    boxes = []
+    if where is not None:
+        where = np.asarray(where, dtype=bool)
+        if where.shape != dem.shape:
+            raise ValueError(f"mask shape {where.shape} differs from the DEM's {dem.shape}")
+        rows, cols = np.nonzero(where)
+        if rows.size:
+            t = dem.transform
+            x = (t.c + t.a * cols.min(), t.c + t.a * (cols.max() + 1))
+            y = (t.f + t.e * (rows.max() + 1), t.f + t.e * rows.min())
+            boxes.append((min(x), min(y), max(x), max(y)))
+    for geom in geometries:
+        if geom is not None and not geom.is_empty:
+            boxes.append(tuple(float(v) for v in geom.bounds))
+    if not boxes:
+        return None
+    xmin, ymin = min(b[0] for b in boxes), min(b[1] for b in boxes)
+    xmax, ymax = max(b[2] for b in boxes), max(b[3] for b in boxes)
+    dx, dy = dem.cell_size
+    grow = margin * max(xmax - xmin, ymax - ymin)
+    gx, gy = max(grow, min_cells * dx), max(grow, min_cells * dy)
+    bx0, by0, bx1, by1 = dem.bounds
+    box = (max(xmin - gx, bx0), max(ymin - gy, by0), min(xmax + gx, bx1), min(ymax + gy, by1))
+    if box[0] >= box[2] or box[1] >= box[3]:
+        return None  # the geometries lie outside the DEM
+    whole = box[0] <= bx0 and box[1] <= by0 and box[2] >= bx1 and box[3] >= by1
+    return None if whole else box
+
+
+def _inset(ax, dem: Raster, shade: np.ndarray, view: Box, flow, legend: bool) -> None:
+    """The whole DEM, small (a quarter of the map's larger side), in the corner of ``ax``
+    that hides the fewest ``flow`` cells (True where the flow was; lower right first,
+    then upper left, then upper right unless the legend is there; never the lower left,
+    which names the CRS), with the ``view`` box outlined in red."""
+    vx0, vy0, vx1, vy1 = view
+    bx0, by0, bx1, by1 = dem.bounds
+    vw, vh, dw, dh = vx1 - vx0, vy1 - vy0, bx1 - bx0, by1 - by0
+    side = 0.25 * max(vw, vh)  # in map metres
+    k = side / max(dw, dh)
+    w, h = min(k * dw / vw, 0.45), min(k * dh / vh, 0.45)  # axes fractions
+    corners = {"SE": (1 - w, 0.0), "NW": (0.0, 1 - h)}
+    if not legend:
+        corners["NE"] = (1 - w, 1 - h)
+
+    def hidden(corner: str) -> int:
+        if flow is None:
+            return 0
+        fx, fy = corners[corner]
+        xc, yc = np.meshgrid((dem.x_centers - vx0) / vw, (dem.y_centers - vy0) / vh)
+        under = (xc >= fx) & (xc <= fx + w) & (yc >= fy) & (yc <= fy + h)
+        return int((under & flow).sum())
+
+    corner = min(corners, key=hidden)  # ties: the first
+    inset = ax.inset_axes([*corners[corner], w, h])
+    inset.imshow(
+        shade,
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+        origin="upper",
+        extent=(bx0, bx1, by0, by1),
+        interpolation="nearest",
+    )
+    inset.plot([vx0, vx1, vx1, vx0, vx0], [vy0, vy0, vy1, vy1, vy0], color="red", lw=1.2)
+    inset.set_xlim(bx0, bx1)
+    inset.set_ylim(by0, by1)
+    inset.set_aspect("equal")
+    inset.set_anchor(corner)
+    inset.set_xticks([])
+    inset.set_yticks([])
+
+
+def map_figure(
+    dem: Raster,
+    field: np.ndarray | None,
+    title: str,
+    label: str,
+    *,
+    view: Box | None = None,
+    cmap: str = "viridis",
+    levels: Sequence[float] | None = None,
+    outlines: Iterable = (),
+    lines: Iterable = (),
+    points: Iterable = (),
+    alpha: float = 0.75,
+    dpi: int = 130,
+) -> Figure:
+    """The map of :func:`plot_map` as a matplotlib Figure (Agg canvas), not saved."""
+    xmin, ymin, xmax, ymax = dem.bounds
+    extent = (xmin, xmax, ymin, ymax)
+    dx, dy = dem.cell_size
+    shown = dem.bounds if view is None else tuple(float(v) for v in view)
+    if not (shown[0] < shown[2] and shown[1] < shown[3]):
+        raise ValueError(f"view {shown} must be (xmin, ymin, xmax, ymax) with min < max")
+    ratio = (shown[3] - shown[1]) / (shown[2] - shown[0])
+
+    fig = Figure(figsize=(8, 8 * max(0.4, min(2.0, ratio))), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    shade = hillshade(dem.data, dx, dy)
+    ax.imshow(
+        shade,
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+        origin="upper",
+        extent=extent,
+        interpolation="nearest",
+    )
+    if field is not None:
+        _draw_field(fig, ax, dem, field, extent, label, cmap, levels, alpha)
+    legend = _draw_geometries(ax, outlines, lines, points)
+    _frame(ax, dem, title, shown)
+    if legend:
+        ax.legend(loc="upper right", fontsize=7)
+    if view is not None:
+        flow = None if field is None else np.nan_to_num(np.asarray(field, float)) > 0
+        _inset(ax, dem, shade, shown, flow, legend)
+    fig.tight_layout()
+    return fig
+
+
 def plot_map(
     path,
     dem: Raster,
@@ -169,6 +308,7 @@ def plot_map(
     title: str,
     label: str,
     *,
+    view: Box | None = None,
     cmap: str = "viridis",
     levels: Sequence[float] | None = None,
     outlines: Iterable = (),
@@ -180,38 +320,32 @@ def plot_map(
     """Draw ``field`` (dem.data's shape, row 0 = north, NaN = no value) over the DEM hillshade.
 
     Axes are georeferenced (extent from the transform, equal aspect, "x (m)" / "y (m)") with
-    the CRS named in a corner. ``levels`` = class thresholds [l0, l1, ...]: discrete colours
-    for [l0, l1), [l1, l2), ..., [ln, inf); values below l0 are not drawn. Without levels the
-    colour scale is continuous. ``outlines`` (solid), ``lines`` (dashed) and ``points``
-    (markers) are geometries, (geometry, colour) or (geometry, colour, label) items; labels
-    go in the legend. Returns the written path (.png added when there is no suffix).
+    the CRS named in a corner. ``view`` = (xmin, ymin, xmax, ymax) in m (e.g. from
+    :func:`flow_view`): the axes show that box and the whole DEM is drawn as a small inset
+    with the box outlined; None: the axes show the whole DEM. ``levels`` = class
+    thresholds [l0, l1, ...]: discrete colours for [l0, l1), [l1, l2), ..., [ln, inf);
+    values below l0 are not drawn. Without levels the colour scale is continuous.
+    ``outlines`` (solid), ``lines`` (dashed) and ``points`` (markers) are geometries,
+    (geometry, colour) or (geometry, colour, label) items; labels go in the legend.
+    Returns the written path (.png added when there is no suffix).
     """
     path = Path(path)
     if not path.suffix:
         path = path.with_suffix(".png")
-    xmin, ymin, xmax, ymax = dem.bounds
-    extent = (xmin, xmax, ymin, ymax)
-    dx, dy = dem.cell_size
-
-    fig = Figure(figsize=(8, 8 * max(0.4, min(2.0, (ymax - ymin) / (xmax - xmin)))), dpi=dpi)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    ax.imshow(
-        hillshade(dem.data, dx, dy),
-        cmap="gray",
-        vmin=0,
-        vmax=1,
-        origin="upper",
-        extent=extent,
-        interpolation="nearest",
+    fig = map_figure(
+        dem,
+        field,
+        title,
+        label,
+        view=view,
+        cmap=cmap,
+        levels=levels,
+        outlines=outlines,
+        lines=lines,
+        points=points,
+        alpha=alpha,
+        dpi=dpi,
     )
-    if field is not None:
-        _draw_field(fig, ax, dem, field, extent, label, cmap, levels, alpha)
-    legend = _draw_geometries(ax, outlines, lines, points)
-    _frame(ax, dem, title)
-    if legend:
-        ax.legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
     return path
