@@ -140,8 +140,10 @@ def _flatten(data: dict, prefix: str = "") -> dict:
 
 
 #: run.json entries under "terrain" that describe the geometry, not what the flow did
-#: (the path's length, written since the [nest] map of issue 17): not compared.
-GEOMETRY_ENTRIES = ("terrain.path.",)
+#: (the path's length, written since the [nest] map of issue 17), or name files (the
+#: AvaFrame-style peakFiles/ of issue 18, whose names carry the scenario hash): not
+#: compared.
+GEOMETRY_ENTRIES = ("terrain.path.", "terrain.peak_files")
 
 
 def physics(run_json: dict) -> dict:

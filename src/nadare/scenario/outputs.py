@@ -7,6 +7,8 @@ terrain's geometry to wire them; the diagnostics and writers get plain values.
 from __future__ import annotations
 
 import logging
+import re
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +16,7 @@ import numpy as np
 from shapely.geometry import LineString
 
 from nadare.analysis.figures import plot_hydrograph, plot_particles, plot_timeseries
-from nadare.analysis.maps import plot_map
+from nadare.analysis.maps import Box, flow_view, plot_map
 from nadare.geometry.grid import with_crs
 from nadare.geometry.terrain_geometry import TerrainGeometry
 from nadare.io.gis import write_geojson, write_raster
@@ -26,6 +28,7 @@ from nadare.io.results import (
     SnapshotWriter,
     TimeseriesWriter,
 )
+from nadare.scenario.load import scenario_hash
 from nadare.scenario.schema import Scenario
 from nadare.simulation.diagnostics import Diagnostic
 from nadare.simulation.diagnostics.extent import FlowExtent
@@ -100,6 +103,7 @@ class RunOutputs:
         resume_time: float | None = None,
     ) -> None:
         self.s, self.terrain, self.results = s, terrain, results
+        self._view: Box | None = None  # what the maps show, set by finish (None: the DEM)
         appending = resume_time is not None
         self.diagnostics = build_diagnostics(s, terrain)
         self.tables = [
@@ -142,6 +146,7 @@ class RunOutputs:
         returns run.json's "terrain" entry (None for a tank or channel)."""
         if self.terrain is None:
             return None
+        self._view = self._map_view()
         out = self._rasters(sim)
         self._extent()
         if self.s.dimension == 3:
@@ -164,29 +169,60 @@ class RunOutputs:
         return [d for d in self.diagnostics.values() if isinstance(d, kind)]
 
     def _rasters(self, sim) -> dict[str, Any]:
-        """rasters/<field>.tif (or .asc, as the DEM) and their maps; name -> file, max."""
+        """rasters/<field>.tif (or .asc, as the DEM), the AvaFrame-style peakFiles/ and
+        the maps; name -> file, max, and "peak_files": the peakFiles/ paths."""
         peak = self.diagnostics["peak_fields"]
-        out = {}
+        out: dict[str, Any] = {}
         folder = self.results.file("rasters")
         folder.mkdir(exist_ok=True)
-        for name, (data, label) in peak.final_fields(sim).items():
-            path = write_raster(folder / f"{name}.tif", data, peak.grid)
+        fields = peak.final_fields(sim)
+        for name, (data, label) in fields.items():
+            description, units = _quantity(label)
+            path = write_raster(
+                folder / f"{name}.tif", data, peak.grid, description=description, units=units
+            )
             out[name] = {
                 "file": str(Path(path).relative_to(self.results.path)),
                 "max": float(np.nanmax(data, initial=0.0)),
             }
-            shown = np.where(data > 0, data, np.nan)
-            outlines = [(g, "white") for g in self.terrain.release_polygons if g is not None]
-            outlines += [(g, "black") for g in self.terrain.structure_outlines]
+        out["peak_files"] = self._peak_files(fields)
+        outlines = [(g, "white") for g in self.terrain.release_polygons if g is not None]
+        outlines += [(g, "black") for g in self.terrain.structure_outlines]
+        for name, (data, label) in fields.items():
             self._map(
                 f"figures/map_{name}.png",
-                shown,
+                np.where(data > 0, data, np.nan),
                 f"{self.s.name}: {label}",
                 label,
                 levels=list(self._levels(name)),
                 outlines=outlines,
             )
         return out
+
+    def _peak_files(self, fields: dict[str, tuple[np.ndarray, str]]) -> list[str]:
+        """peakFiles/<release>_<hash10>_C_<simType>_mps_<pft|pfv|ppr>.asc and .tif (the
+        AvaFrame name rule, see :func:`peak_file_stem`; ppr in kPa, pft in m, pfv in
+        m/s) on the rasters' grid and CRS, whatever the DEM's format; the paths written,
+        relative to the results directory (an .asc's .prj is not listed)."""
+        grid = self.diagnostics["peak_fields"].grid
+        written = []
+        for name in AVAFRAME_PEAK_TYPES:
+            data, label = fields[name]
+            description, units = _quantity(label)
+            stem = f"peakFiles/{peak_file_stem(self.s, name)}"
+            for suffix, driver in ((".asc", "AAIGrid"), (".tif", "GTiff")):
+                target = self.results.file(stem + suffix)
+                if driver == "AAIGrid" and grid.crs is not None:
+                    self.results.file(stem + ".prj")
+                path = write_raster(
+                    target,
+                    data,
+                    replace(grid, driver=driver),
+                    description=description,
+                    units=units,
+                )
+                written.append(path.relative_to(self.results.path).as_posix())
+        return written
 
     def _levels(self, name: str) -> list[float]:
         o = self.s.output
@@ -227,14 +263,40 @@ class RunOutputs:
         except Exception as exc:  # noqa: BLE001 — a map must never lose the run's results
             log.warning("map nest not drawn: %s", exc)
 
+    def _map_view(self) -> Box | None:
+        """The box the maps show (None: the whole DEM), see :func:`map_view`; a view
+        that cannot be made is a warning and the maps show the whole DEM."""
+        if not (self.s.output.figures and self.s.dimension == 3):
+            return None
+        try:
+            peak = self.diagnostics["peak_fields"]
+            extents = [g for g, _ in self.diagnostics["extent"].extents]
+            return map_view(self.s.output.map_extent, peak.grid, peak.pft, extents)
+        except Exception as exc:  # noqa: BLE001 — a map must never lose the run's results
+            log.warning("maps show the whole DEM: no zoom to the flow (%s)", exc)
+            return None
+
     def _map(self, name: str, field, title: str, label: str, **kw) -> None:
-        """A map over the hillshade (3D runs with figures on); a map that fails is a
-        warning, never a lost run."""
+        """A map over the hillshade (3D runs with figures on), zoomed as [output]
+        map_extent says, with the path the front is measured along; a map that fails
+        is a warning, never a lost run."""
         if not (self.s.output.figures and self.s.dimension == 3):
             return
         grid = self.diagnostics["peak_fields"].grid
         try:
-            plot_map(self.results.file(name), grid, field, title, label, **kw)
+            lines = list(kw.pop("lines", ()))
+            if len(self.terrain.path) >= 2:
+                lines.append((LineString(self.terrain.path), PATH_COLOUR, "path"))
+            plot_map(
+                self.results.file(name),
+                grid,
+                field,
+                title,
+                label,
+                view=self._view,
+                lines=lines,
+                **kw,
+            )
         except Exception as exc:  # noqa: BLE001 — a map must never lose the run's results
             log.warning("map %s not drawn: %s", Path(name).stem, exc)
 
@@ -292,6 +354,54 @@ class RunOutputs:
                 plot_hydrograph(table, out, title)
             except Exception as exc:  # noqa: BLE001 — a figure never loses the run
                 log.warning("hydrograph figure not drawn: %s", exc)
+
+
+#: The peak fields AvaFrame knows, as it names them (ppr kPa, pft m, pfv m/s); the
+#: deposit and the erosion depth stay in rasters/ only (AvaFrame has no such peak file).
+AVAFRAME_PEAK_TYPES = ("pft", "pfv", "ppr")
+
+#: The colour of the path line on the maps (dashed; visible over the hillshade, the
+#: viridis classes, the white release and the black structure outlines).
+PATH_COLOUR = "magenta"
+
+
+def _quantity(label: str) -> tuple[str, str | None]:
+    """(description, units) of a field label "peak pressure (kPa)": ("peak pressure",
+    "kPa"); a label without a trailing unit in parentheses is all description."""
+    m = re.fullmatch(r"\s*(.*?)\s*\(([^()]*)\)\s*", label)
+    return (m.group(1), m.group(2)) if m else (label, None)
+
+
+def _name_part(text: str) -> str:
+    """``text`` as one part of an AvaFrame file name: no "_" (AvaFrame splits names on
+    it), no path separator, no dot; "-" in their place."""
+    part = re.sub(r"[^\w-]|_", "-", text)
+    part = re.sub(r"-{2,}", "-", part).strip("-")
+    return part or "release"
+
+
+def peak_file_stem(s: Scenario, res_type: str) -> str:
+    """The stem of an AvaFrame-style peak file, ``<release>_<hash10>_C_<simType>_mps_<res_type>``:
+    ``release`` the stem of the first release's ``file`` (else the scenario's name),
+    "_" replaced by "-"; ``hash10`` the first 10 hex digits of the scenario hash; "C"
+    (AvaFrame: a configuration changed from its default); ``simType`` "ent" when the
+    scenario has an erodible cover with erosion on, else "null"; "mps" the model."""
+    file = getattr(s.release[0], "file", None) if s.release else None
+    release = _name_part(Path(file).stem if file else s.name)
+    eroding = s.erodible is not None and s.erosion is not None and s.erosion.erosion
+    sim_type = "ent" if eroding else "null"
+    return f"{release}_{scenario_hash(s)[:10]}_C_{sim_type}_mps_{res_type}"
+
+
+def map_view(map_extent: str, grid, pft: np.ndarray, extents=()) -> Box | None:
+    """The box (xmin, ymin, xmax, ymax, m) the maps show for [output] ``map_extent``:
+    "dem" the whole DEM (None); "flow" the cells where the peak flow thickness ``pft``
+    (m, ``grid``'s shape, row 0 = north) is > 0 and the ``extents`` polygons, with a
+    margin of 20 % of their larger side and at least 5 cells (None when the flow
+    reached nowhere or the box is the whole DEM)."""
+    if map_extent == "dem":
+        return None
+    return flow_view(grid, np.nan_to_num(np.asarray(pft, dtype=float)) > 0, extents)
 
 
 def _snapshot_figure(results: ResultsDirectory, spacing: float, name: str):
