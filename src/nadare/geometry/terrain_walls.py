@@ -140,8 +140,14 @@ class SurfaceLattice:
             return np.stack([-hx / norm, 1.0 / norm], axis=1)
         return np.stack([-hx / norm, -hy / norm, 1.0 / norm], axis=1)
 
-    def to_plan(self, s1, s2=None) -> np.ndarray:
-        """Plan points (m, dim−1) whose arc-length coordinates are (s₁, s₂); NaN outside."""
+    def to_plan(self, s1, s2=None, every_step: bool = False) -> np.ndarray:
+        """Plan points (m, dim−1) whose arc-length coordinates are (s₁, s₂) (m); NaN
+        outside.
+
+        The Newton iteration stops once every point has converged, so a point's last bits
+        depend on the others in the call. ``every_step``: take all of its steps, so each
+        point's position is its own alone (bitwise the same as in a call over the whole
+        terrain, whose off-terrain candidates never converge and so take every step)."""
         s1 = np.asarray(s1, float)
         if self.dim == 2:
             row = self.s1[0]
@@ -156,7 +162,9 @@ class SurfaceLattice:
         for _ in range(30):
             a1, a2 = self.arc(x, y)
             r1, r2 = a1 - s1, a2 - s2
-            if max(np.abs(r1).max(initial=0), np.abs(r2).max(initial=0)) < 1e-9 * self.spacing:
+            if not every_step and (
+                max(np.abs(r1).max(initial=0), np.abs(r2).max(initial=0)) < 1e-9 * self.spacing
+            ):
                 break
             ex = np.where(x + eps > xmax, -eps, eps)
             ey = np.where(y + eps > ymax, -eps, eps)
@@ -173,8 +181,9 @@ class SurfaceLattice:
         y[bad] = np.nan
         return np.stack([x, y], axis=1)
 
-    def columns(self, plan_lo, plan_hi) -> np.ndarray:
-        """Plan points of the surface lattice (s = (i + ½) l0) inside [plan_lo, plan_hi)."""
+    def columns(self, plan_lo, plan_hi, every_step: bool = False) -> np.ndarray:
+        """Plan points of the surface lattice (s = (i + ½) l0) inside [plan_lo, plan_hi)
+        (m); ``every_step``: see :meth:`to_plan`."""
         l0 = self.spacing
         lo = np.atleast_1d(np.asarray(plan_lo, float))
         hi = np.atleast_1d(np.asarray(plan_hi, float))
@@ -209,7 +218,7 @@ class SurfaceLattice:
             i = np.arange(np.floor(a1.min() / l0 - 0.5) - 1, np.ceil(a1.max() / l0 - 0.5) + 2)
             j = np.arange(np.floor(a2.min() / l0 - 0.5) - 1, np.ceil(a2.max() / l0 - 0.5) + 2)
             ii, jj = np.meshgrid(i, j, indexing="ij")
-            pts = self.to_plan((ii.ravel() + 0.5) * l0, (jj.ravel() + 0.5) * l0)
+            pts = self.to_plan((ii.ravel() + 0.5) * l0, (jj.ravel() + 0.5) * l0, every_step)
         ok = np.all(np.isfinite(pts), axis=1) & np.all(pts >= lo - 1e-12, axis=1)
         ok &= np.all(pts < hi - 1e-12, axis=1) | np.all(
             np.isclose(pts, hi) & (hi >= [xmax, ymax][: hi.size]), axis=1
@@ -217,11 +226,19 @@ class SurfaceLattice:
         return pts[ok]
 
     def layers(
-        self, plan_lo, plan_hi, first: int, last: int, above: bool, base: Callable | None = None
+        self,
+        plan_lo,
+        plan_hi,
+        first: int,
+        last: int,
+        above: bool,
+        base: Callable | None = None,
+        every_step: bool = False,
     ) -> Layered:
         """Layers first..last (1 = touching the surface) above or below the surface, on
-        the columns inside [plan_lo, plan_hi); ``base`` raises the surface (m)."""
-        cols = self.columns(plan_lo, plan_hi)
+        the columns inside [plan_lo, plan_hi) (m); ``base`` raises the surface (m);
+        ``every_step``: positions independent of the box (see :meth:`to_plan`)."""
+        cols = self.columns(plan_lo, plan_hi, every_step)
         dim = self.dim
         if cols.shape[0] == 0 or last < first:
             return Layered(np.zeros((0, dim)), np.zeros(0), np.zeros(0, int))
