@@ -536,10 +536,18 @@ class Nest(Strict):
 
 
 class Erodible(Strict):
-    """Snow cover that can be entrained (SPEC §3): thickness_m over the terrain, or only
-    over the polygons given inline (coordinates_m) or in a file."""
+    """Snow cover that can be entrained (SPEC §3): over the whole terrain, over an x
+    interval (x_m), or only over the polygons given inline (coordinates_m) or in a
+    shapefile / GeoJSON ``file`` (an AvaFrame ENT file).
 
-    thickness_m: Positive = 0.25
+    thickness_m (m, normal to the slope), when given, is the cover's thickness
+    everywhere; a file's own ``thickness_attribute`` values that differ from it are
+    overridden, with a note naming both. Not given (None): each polygon of the file is as
+    thick as its ``thickness_attribute`` value, and 0.25 m (with a note) where there is
+    no such value or no file (docs/erosion.md)."""
+
+    thickness_m: Positive | None = None
+    thickness_attribute: Annotated[str, Field(min_length=1)] = "thickness"
     coordinates_m: list[list[float]] | None = None
     file: Annotated[str, Field(min_length=1)] | None = None
     x_m: list[float] | None = None

@@ -15,7 +15,7 @@ import numpy as np
 import rasterio
 import shapely
 from scipy.spatial import cKDTree
-from shapely.geometry import LineString, Polygon, box
+from shapely.geometry import LineString, MultiPolygon, Polygon, box
 
 from nadare.geometry.gates import Gate as GateLine
 from nadare.geometry.path import path_coordinate, steepest_descent
@@ -176,16 +176,13 @@ def _output_grid(s: Scenario, surface: Surface, dem: Raster | None) -> Raster:
 
 
 def _polygons(item, what: str) -> tuple[list[tuple[Polygon, float | None]], object, str]:
-    """Polygons (with thickness where known) of a release / erodible entry."""
+    """Polygons (with their thickness, m, where known) of a release entry."""
     if getattr(item, "file", None):
         try:
             features, crs = read_features(item.file)
-            if what.startswith("release"):
-                pairs = release_thickness(
-                    features, item.thickness_m, item.thickness_attribute, source=item.file
-                )
-            else:
-                pairs = [(f.geometry, None) for f in features]
+            pairs = release_thickness(
+                features, item.thickness_m, item.thickness_attribute, source=item.file
+            )
         except GisError as exc:
             raise ScenarioError(f"{what}: {exc}") from None
         return pairs, crs, item.file
@@ -287,13 +284,6 @@ def _base_fn(surface: Surface, dim: int):
     return lambda x, y: surface.height(np.asarray(x, float))
 
 
-def _inside(polys, xy: np.ndarray) -> np.ndarray:
-    if not polys:
-        return np.zeros(xy.shape[0], bool)
-    geom = shapely.union_all([p for p in polys])
-    return shapely.contains_xy(geom, xy[:, 0], xy[:, 1])
-
-
 def build_terrain(
     s: Scenario,
     layers: int,
@@ -314,12 +304,11 @@ def build_terrain(
     files_crs: list = []
     dams, solids = _structures(s, base, files_crs)
     surface: Surface = RaisedSurface(base, [d.surface for _, d in dams]) if dams else base
-    cover = _polygons(s.erodible, "erodible") if s.erodible is not None else None
+    cover = _cover_input(s, notes) if s.erodible is not None else None
     releases = _release_polygons(s)
     if check is not None:
-        cover_polys = [p for p, _ in cover[0]] if cover is not None else []
         pairs_of = {i: pairs for i, pairs, _, _ in releases}
-        check(terrain_size(s, surface, dem, layers, margin, solids, cover_polys, pairs_of))
+        check(terrain_size(s, surface, dem, layers, margin, solids, cover, pairs_of))
     grid_step = min(dem.cell_size) if dem is not None else s.numerics.spacing_m / 2
     lattice = SurfaceLattice(surface, s.numerics.spacing_m, dim, grid_step)
     built = _build_structures(s, solids, dams, base, surface, layers, notes)
@@ -462,39 +451,225 @@ def _build_structures(
     return built
 
 
+#: The erodible cover's thickness (m, normal to the slope) where neither
+#: erodible.thickness_m nor the file's thickness attribute gives one.
+COVER_THICKNESS_M = 0.25
+
+
+@dataclass
+class _CoverInput:
+    """The erodible cover as the scenario gives it, before anything is built: its
+    ``parts`` (polygon or None for the whole terrain / erodible.x_m, thickness in m, the
+    key or attribute the thickness comes from), the file's CRS and the source named in
+    messages."""
+
+    parts: list[tuple[Polygon | None, float, str]]
+    crs: object
+    source: str
+
+
+def _cover_input(s: Scenario, notes: list[str]) -> _CoverInput:
+    """The erodible cover's polygons and their thickness (m): from erodible.file (AvaFrame
+    ENT: a thickness attribute per polygon), erodible.coordinates_m, or the whole terrain
+    / erodible.x_m; the thickness is erodible.thickness_m where given, else the file's
+    attribute, else COVER_THICKNESS_M (with a note)."""
+    e = s.erodible
+    if e.file:
+        try:
+            features, crs = read_features(e.file)
+        except GisError as exc:
+            raise ScenarioError(f"erodible.file: {exc}") from None
+        return _CoverInput(_cover_thickness(e, features, notes), crs, e.file)
+    thickness, key = e.thickness_m, "erodible.thickness_m"
+    if thickness is None:
+        thickness, key = COVER_THICKNESS_M, "erodible.thickness_m (not set: the default)"
+        notes.append(
+            f"erodible.thickness_m is not set and no file gives a thickness: the erodible "
+            f"cover is {thickness:g} m thick"
+        )
+    if e.coordinates_m:
+        try:
+            poly = inline_polygon(e.coordinates_m, source="erodible.coordinates_m")
+        except GisError as exc:
+            raise ScenarioError(str(exc)) from None
+        return _CoverInput([(poly, thickness, key)], None, "erodible.coordinates_m")
+    return _CoverInput([(None, thickness, key)], None, "erodible")
+
+
+def _attribute_value(attributes: dict, name: str):
+    """A feature's attribute ``name`` (matched case-insensitively, as io.gis reads a
+    release's thickness); None where it is missing, blank or NaN."""
+    if name in attributes:
+        value = attributes[name]
+    else:
+        value = next((v for k, v in attributes.items() if k.lower() == name.lower()), None)
+    if isinstance(value, str):
+        value = value.strip() or None
+    if isinstance(value, float) and math.isnan(value):
+        value = None
+    return value
+
+
+def _cover_thickness(e, features: list, notes: list[str]) -> list[tuple[Polygon, float, str]]:
+    """(polygon, thickness m, where it comes from) of each polygon of erodible.file:
+    erodible.thickness_m where given (a note names the file's values it overrides), else
+    the feature's erodible.thickness_attribute value, else COVER_THICKNESS_M (a note
+    names the features). MultiPolygons are split into their parts."""
+    src, attr, key = e.file, e.thickness_attribute, e.thickness_m
+    where = f"erodible.file ({src})"
+    for i, f in enumerate(features):
+        if not isinstance(f.geometry, Polygon | MultiPolygon):
+            kind = "an empty shape" if f.geometry is None else f"a {f.geometry.geom_type}"
+            raise ScenarioError(
+                f"{where}: feature #{i} (counting from 0) is {kind}; an erodible area "
+                "must be a polygon"
+            )
+    missing = {i for i, f in enumerate(features) if _attribute_value(f.attributes, attr) is None}
+    try:
+        pairs = release_thickness(
+            features, key if key is not None else COVER_THICKNESS_M, attr, source=where
+        )
+    except GisError as exc:  # names the file, the feature and the attribute
+        raise ScenarioError(str(exc)) from None
+    if key is not None:
+        other = sorted({t for _, t in pairs if abs(t - key) > 1e-9 * key})
+        if other:
+            values = ", ".join(f"{t:g}" for t in other)
+            notes.append(
+                f"erodible.thickness_m = {key:g} m overrides the '{attr}' attribute of {src} "
+                f"({values} m): the erodible cover is {key:g} m thick"
+            )
+        return [(p, float(key), "erodible.thickness_m") for p, _ in pairs]
+    # the feature of each polygon (release_thickness splits MultiPolygons into parts)
+    owner = [
+        i
+        for i, f in enumerate(features)
+        for _ in (f.geometry.geoms if isinstance(f.geometry, MultiPolygon) else [f.geometry])
+    ]
+    label = f"the '{attr}' attribute of {src}"
+    fallback = f"erodible.thickness_m (not set; {src} has no '{attr}' value: the default)"
+    out = [
+        (p, float(t), fallback if i in missing else label)
+        for (p, t), i in zip(pairs, owner, strict=True)
+    ]
+    if missing:
+        first = sorted(missing)[:10]
+        shown = ", ".join(f"#{i}" for i in first) + (" …" if len(missing) > 10 else "")
+        notes.append(
+            f"erodible: {len(missing)} of the {len(features)} features of {src} ({shown}, "
+            f"counting from 0) have no '{attr}' value and erodible.thickness_m is not set: "
+            f"the erodible cover is {COVER_THICKNESS_M:g} m thick there"
+        )
+    counts: dict[float, int] = {}
+    for _, t, source in out:
+        if source == label:
+            counts[t] = counts.get(t, 0) + 1
+    if counts:
+        given = ", ".join(
+            f"{t:g} m ({n} polygon{'s' if n > 1 else ''})" for t, n in sorted(counts.items())
+        )
+        notes.append(f"erodible: the cover's thickness is {label}: {given}")
+    return out
+
+
+@dataclass
+class _CoverPart:
+    """The erodible cover of one thickness: ``layers`` particle layers over ``region``
+    (the union of its polygons; None: the whole terrain, or erodible.x_m = ``x_m``)."""
+
+    layers: int
+    region: object = None
+    x_m: tuple[float, float] | None = None
+
+    def inside(self, plan: np.ndarray) -> np.ndarray:
+        """Whether plan points (m, (x, y); y = 0 in 2D) lie in the part."""
+        if self.region is not None:
+            return shapely.contains_xy(self.region, plan[:, 0], plan[:, 1])
+        if self.x_m is not None:
+            return (plan[:, 0] >= self.x_m[0]) & (plan[:, 0] < self.x_m[1])
+        return np.ones(plan.shape[0], bool)
+
+    def plan_box(self, extent, spacing: float, dim: int) -> tuple[np.ndarray, np.ndarray]:
+        """The plan box (m) whose lattice columns can hold a particle of the part: its
+        bounds widened by (layers + 1) · l0 (a layered particle lies within
+        (layers − ½) · l0 · sinθ of its column's foot, in plan), within the terrain's
+        ``extent`` (xmin, xmax, ymin, ymax)."""
+        xmin, xmax, ymin, ymax = extent
+        lo = np.array([xmin, ymin][: dim - 1], float)
+        hi = np.array([xmax, ymax][: dim - 1], float)
+        reach = (self.layers + 1) * spacing
+        if self.region is not None:
+            b = self.region.bounds
+            lo = np.maximum(lo, np.array(b[:2][: dim - 1]) - reach)
+            hi = np.minimum(hi, np.array(b[2:][: dim - 1]) + reach)
+        elif self.x_m is not None:
+            lo[0] = max(lo[0], self.x_m[0] - reach)
+            hi[0] = min(hi[0], self.x_m[1] + reach)
+        return lo, hi
+
+
+def _cover_parts(s: Scenario, cover: _CoverInput, count: Callable) -> list[_CoverPart]:
+    """The cover's parts, one per number of layers (``count(thickness m, where)``), the
+    thinnest first; polygons with the same number of layers are one part."""
+    by_layers: dict = {}
+    for poly, thickness, where in cover.parts:
+        by_layers.setdefault(count(thickness, where), []).append(poly)
+    x_m = tuple(s.erodible.x_m) if s.erodible.x_m is not None else None
+    out = []
+    for n in sorted(by_layers):
+        polys = by_layers[n]
+        if polys[0] is None:
+            out.append(_CoverPart(n, None, x_m))
+            continue
+        region = shapely.union_all(polys)
+        shapely.prepare(region)
+        out.append(_CoverPart(n, region))
+    return out
+
+
 @dataclass
 class _Cover:
-    """The erodible snow cover: its particles (position, kind, depth, structure −1),
-    the polygons it lies in and its number of particle layers."""
+    """The erodible snow cover: its particles (position, depth) and its parts (one per
+    number of layers, the thinnest first)."""
 
     position: np.ndarray | None = None
     depth: np.ndarray | None = None
-    polygons: list = field(default_factory=list)
-    layers: int = 0
+    parts: list[_CoverPart] = field(default_factory=list)
+
+    def layers_at(self, plan: np.ndarray) -> np.ndarray:
+        """The cover's number of particle layers at plan points (m; 0: no cover there);
+        where parts overlap, the thickest."""
+        out = np.zeros(plan.shape[0], int)
+        for part in self.parts:  # the thinnest first: a thicker part overrides it
+            out[part.inside(plan)] = part.layers
+        return out
 
 
-def _build_cover(s: Scenario, cover, lattice: SurfaceLattice, files_crs: list, notes) -> _Cover:
-    """Layers of erodible particles over the whole terrain or its cover polygons (or an
-    x interval), cover_layers = thickness / l0."""
-    if s.erodible is None:
+def _build_cover(
+    s: Scenario, cover: _CoverInput | None, lattice: SurfaceLattice, files_crs: list, notes
+) -> _Cover:
+    """Layers of erodible particles over the whole terrain, an x interval or the cover
+    polygons, layers = thickness / l0 per polygon (the thickest where they overlap). Each
+    part is laid only over its plan box (:meth:`_CoverPart.plan_box`), so the cost follows
+    the cover's area, not the terrain's; the particles are those of layers over the whole
+    terrain kept inside the part."""
+    if cover is None:
         return _Cover()
     l0, dim, e = s.numerics.spacing_m, s.dimension, s.erodible
-    xmin, xmax, ymin, ymax = lattice.surface.extent()
-    plan_lo = np.array([xmin, ymin][: dim - 1])
-    plan_hi = np.array([xmax, ymax][: dim - 1])
-    n = _layers(e.thickness_m, l0, "erodible.thickness_m", notes)
-    pairs, ecrs, src = cover
-    if ecrs is not None or e.file:
-        files_crs.append((src, ecrs))
-    polys = [p for p, _ in pairs]
-    lay = lattice.layers(plan_lo, plan_hi, 1, n, above=True)
-    keep = np.ones(lay.position.shape[0], bool)
-    plan = _plan(lay.position, dim)
-    if polys:
-        keep &= _inside(polys, plan)
-    elif e.x_m is not None:
-        keep &= (plan[:, 0] >= e.x_m[0]) & (plan[:, 0] < e.x_m[1])
-    return _Cover(lay.position[keep], (n - lay.layer[keep] + 0.5) * l0, polys, n)
+    if cover.crs is not None or e.file:
+        files_crs.append((cover.source, cover.crs))
+    out = _Cover(parts=_cover_parts(s, cover, lambda t, where: _layers(t, l0, where, notes)))
+    extent = lattice.surface.extent()
+    position, depth = [], []
+    for part in out.parts:
+        lo, hi = part.plan_box(extent, l0, dim)
+        lay = lattice.layers(lo, hi, 1, part.layers, above=True, every_step=True)
+        keep = out.layers_at(_plan(lay.position, dim)) == part.layers
+        position.append(lay.position[keep])
+        depth.append((part.layers - lay.layer[keep] + 0.5) * l0)
+    out.position = np.concatenate(position)
+    out.depth = np.concatenate(depth)
+    return out
 
 
 def _run_crs(s: Scenario, dem, crs, files_crs: list, releases, notes):
@@ -543,7 +718,7 @@ def _release_particles(s, r, where, lattice, terrain, pairs, cover: _Cover, note
     ``pairs`` [(polygon, thickness)]; ``terrain``: (surface, DEM or None)."""
     l0, dim = s.numerics.spacing_m, s.dimension
     surface, dem = terrain
-    fill = (cover.polygons, cover.layers, s)
+    fill = (cover,)
     if r.kind == "box":
         lo, hi = np.asarray(r.min_m, float), np.asarray(r.max_m, float)
         pts = _layer_fill(lattice, lo[:-1], hi[:-1], 1, 10**6, *fill)
@@ -692,7 +867,7 @@ def terrain_size(
     layers: int,
     margin: float,
     solids: list,
-    cover_polys: list,
+    cover: _CoverInput | None,
     release_pairs: dict,
 ) -> list[SizePart]:
     """What building a terrain run allocates, estimated from the surface and the shapes
@@ -700,16 +875,16 @@ def terrain_size(
     grid, the releases, the terrain walls near them, the erodible cover and the
     structures (particles counted as the builder makes them; an estimate)."""
     with np.errstate(all="ignore"):  # absurd sizes overflow to inf: check_size refuses them
-        return _terrain_size(s, surface, dem, layers, margin, solids, cover_polys, release_pairs)
+        return _terrain_size(s, surface, dem, layers, margin, solids, cover, release_pairs)
 
 
-def _terrain_size(s, surface, dem, layers, margin, solids, cover_polys, release_pairs):
+def _terrain_size(s, surface, dem, layers, margin, solids, cover, release_pairs):
     l0, dim = s.numerics.spacing_m, s.dimension
     parts = _table_sizes(s, surface, dem)
-    cover_layers = _count_layers(s.erodible.thickness_m, l0) if s.erodible is not None else 0.0
+    cover_parts = _cover_parts(s, cover, lambda t, _: _count_layers(t, l0)) if cover else []
     release_cols, wall_count = 0.0, 0.0
     for i, r in enumerate(s.release):
-        part, boxes, cols = _release_size(s, i, r, surface, release_pairs, cover_layers)
+        part, boxes, cols = _release_size(s, i, r, surface, release_pairs, len(cover_parts))
         parts.append(part)
         release_cols += cols
         wall_count += _walls_near(s, surface, boxes, margin) * layers
@@ -717,8 +892,8 @@ def _terrain_size(s, surface, dem, layers, margin, solids, cover_polys, release_
         SizePart("terrain walls near the release", wall_count, wall_count * dim * _LAYER_BYTES)
     )
     parts.append(_tiles_size(s, margin, release_cols))
-    if s.erodible is not None:
-        parts.append(_cover_size(s, surface, cover_polys, cover_layers))
+    if cover_parts:
+        parts.append(_cover_size(s, surface, cover_parts))
     parts += [_structure_size(s, i, solid, layers) for i, solid in solids]
     return parts
 
@@ -755,10 +930,11 @@ def _table_sizes(s, surface, dem) -> list[SizePart]:
     return parts
 
 
-def _release_size(s, i, r, surface, release_pairs, cover_layers):
-    """(size of release[i], its plan boxes, its lattice columns)."""
+def _release_size(s, i, r, surface, release_pairs, cover_parts: int):
+    """(size of release[i], its plan boxes, its lattice columns); ``cover_parts``: the
+    cover's numbers of layers (the release's layers are made once more for each)."""
     l0, dim = s.numerics.spacing_m, s.dimension
-    twice = 2.0 if cover_layers else 1.0
+    twice = 1.0 + cover_parts
     if r.kind == "box":
         xmin, xmax, ymin, ymax = surface.extent()
         hmin, hmax = _height_range(surface, [xmin, ymin][: dim - 1], [xmax, ymax][: dim - 1], dim)
@@ -827,23 +1003,24 @@ def _tiles_size(s, margin, release_cols) -> SizePart:
     )
 
 
-def _cover_size(s, surface, cover_polys, cover_layers) -> SizePart:
-    """The erodible cover over the terrain (the fraction its polygons cover)."""
-    l0, dim, e = s.numerics.spacing_m, s.dimension, s.erodible
-    xmin, xmax, ymin, ymax = surface.extent()
-    cols = _column_count(surface, [xmin, ymin][: dim - 1], [xmax, ymax][: dim - 1], l0, dim)
-    frac = 1.0
-    if cover_polys and dim == 3:
-        ext = box(xmin, ymin, xmax, ymax)
-        inside = shapely.union_all(cover_polys).intersection(ext).area
-        frac = min(1.0, inside / max(ext.area, 1e-300))
-    elif e.x_m is not None:
-        frac = max(0.0, min(e.x_m[1], xmax) - max(e.x_m[0], xmin)) / max(xmax - xmin, 1e-300)
-    return SizePart(
-        "the erodible cover (erodible.thickness_m over the terrain)",
-        cols * cover_layers * frac,
-        cols * cover_layers * dim * _LAYER_BYTES,
-    )
+def _cover_size(s, surface, cover_parts: list[_CoverPart]) -> SizePart:
+    """The erodible cover: each part's layers over the lattice columns of its plan box
+    (the box the builder lays them over), times the fraction of the box it covers."""
+    l0, dim = s.numerics.spacing_m, s.dimension
+    count = built = 0.0
+    for part in cover_parts:
+        lo, hi = part.plan_box(surface.extent(), l0, dim)
+        cols = _column_count(surface, lo, hi, l0, dim)
+        frac = 1.0
+        if part.region is not None and dim == 3 and np.all(hi > lo):
+            plan = box(lo[0], lo[1], hi[0], hi[1])
+            frac = min(1.0, part.region.intersection(plan).area / max(plan.area, 1e-300))
+        elif part.x_m is not None:
+            inside = min(part.x_m[1], hi[0]) - max(part.x_m[0], lo[0])
+            frac = max(0.0, inside) / max(hi[0] - lo[0], 1e-300)
+        count += cols * part.layers * frac
+        built += cols * part.layers * dim * _LAYER_BYTES
+    return SizePart("the erodible cover (erodible: its thickness over its area)", count, built)
 
 
 def _structure_size(s, i, solid, layers) -> SizePart:
@@ -896,30 +1073,22 @@ def _plan(position: np.ndarray, dim: int) -> np.ndarray:
     return np.column_stack([position[:, 0], np.zeros(len(position))])
 
 
-def _layer_fill(lattice, lo, hi, first, last, cover_polys, cover_layers, s) -> np.ndarray:
-    """Release layers first..last above the bed; where the cover lies they start above it."""
+def _layer_fill(lattice, lo, hi, first: int, last: int, cover: _Cover) -> np.ndarray:
+    """Release layers first..last above the bed over the plan box [lo, hi) (m); where the
+    cover lies they start above it (above its own number of layers at each place)."""
     if last >= 10**6:  # a box: as many layers as fit below its top
         span = float(np.nanmax(lattice.h) - np.nanmin(lattice.h)) + 1.0
         last = int(np.ceil(span / lattice.spacing)) + 1
         last = min(last, 4000)
-    if cover_layers == 0:
+    if not cover.parts:
         return lattice.layers(lo, hi, first, last, above=True).position
     bare = lattice.layers(lo, hi, first, last, above=True)
-    covered = lattice.layers(lo, hi, first + cover_layers, last + cover_layers, above=True)
-    plan_b = _plan(bare.position, lattice.dim)
-    plan_c = _plan(covered.position, lattice.dim)
-    if cover_polys:
-        in_b = _inside(cover_polys, plan_b)
-        in_c = _inside(cover_polys, plan_c)
-    else:
-        e = s.erodible
-        if e.x_m is not None:
-            in_b = (plan_b[:, 0] >= e.x_m[0]) & (plan_b[:, 0] < e.x_m[1])
-            in_c = (plan_c[:, 0] >= e.x_m[0]) & (plan_c[:, 0] < e.x_m[1])
-        else:
-            in_b = np.ones(plan_b.shape[0], bool)
-            in_c = np.ones(plan_c.shape[0], bool)
-    return np.concatenate([bare.position[~in_b], covered.position[in_c]])
+    blocks = [bare.position[cover.layers_at(_plan(bare.position, lattice.dim)) == 0]]
+    for part in cover.parts:
+        n = part.layers
+        covered = lattice.layers(lo, hi, first + n, last + n, above=True)
+        blocks.append(covered.position[cover.layers_at(_plan(covered.position, lattice.dim)) == n])
+    return np.concatenate(blocks)
 
 
 def _check_inside(poly, surface: Surface, dem: Raster | None, where: str) -> None:
