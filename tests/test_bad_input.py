@@ -97,4 +97,5 @@ def test_release_outside_tank(tmp_path):
 def test_unknown_scenario_name(tmp_path):
     res = nadare("run", "dambrake-2d", cwd=tmp_path)
     assert res.returncode == 2
-    assert "no scenario file or built-in scenario named 'dambrake-2d'" in res.stderr
+    assert "built-in scenario named 'dambrake-2d' (did you mean 'dambreak-2d'?)" in res.stderr
+    assert "avalanche directory" in res.stderr

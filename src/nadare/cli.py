@@ -1,4 +1,4 @@
-"""Command line: ``nadare run | validate | scenarios | report`` (SPEC §6)."""
+"""Command line: ``nadare run | validate | import | scenarios | report`` (SPEC §6)."""
 
 from __future__ import annotations
 
@@ -28,7 +28,10 @@ def _fail(message: str) -> None:
 def run(
     scenario: Annotated[
         str | None,
-        typer.Argument(help="scenario file (TOML) or built-in name; default: the built-in default"),
+        typer.Argument(
+            help="scenario file (TOML), AvaFrame avalanche directory or built-in name; "
+            "default: the built-in default"
+        ),
     ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="results directory (default results/NAME)")
@@ -84,6 +87,7 @@ def run(
             if resume is not None:
                 path = resume_run(resume, threads=threads, quiet=quiet, force=force, stop=stop)
             else:
+                _announce_import(scenario)
                 s = load_scenario(scenario or DEFAULT_SCENARIO, set_ or [])
                 if s.variants:
                     _compare(s, out, threads, scheduler, workers, overwrite, stop)
@@ -94,6 +98,48 @@ def run(
     except (ScenarioError, ResultsError) as exc:
         _fail(str(exc))
     _exit_for(path, stop)
+
+
+def _announce_import(scenario: str | None) -> None:
+    """For an avalanche directory: say (on stderr) what was chosen and what is not used."""
+    from nadare.io.avaframe import is_avalanche_directory
+    from nadare.scenario.load import import_avalanche_directory
+
+    if scenario is None or not is_avalanche_directory(scenario):
+        return
+    imp = import_avalanche_directory(scenario)
+    typer.echo(f"{scenario}: AvaFrame avalanche directory", err=True)
+    for line in imp.chosen:
+        typer.echo(f"  {line}", err=True)
+    for warning in imp.warnings:
+        typer.secho(f"warning: {warning}", fg=typer.colors.YELLOW, err=True)
+
+
+@app.command(name="import")
+def import_(
+    avalanche_directory: Annotated[
+        Path, typer.Argument(help="an AvaFrame avalanche directory (a folder with Inputs/)")
+    ],
+) -> None:
+    """Print the scenario (TOML) that ``nadare run AVADIR`` would run, to start a scenario
+    file from: ``nadare import AVADIR > case.toml``. The file paths in it are absolute."""
+    import tomli_w
+
+    from nadare.io.avaframe import is_avalanche_directory
+    from nadare.scenario.load import import_avalanche_directory, load_scenario
+
+    if not is_avalanche_directory(avalanche_directory):
+        _fail(f"{avalanche_directory}: not an avalanche directory (no Inputs/ folder)")
+    try:
+        imp = import_avalanche_directory(avalanche_directory)
+        load_scenario(avalanche_directory)  # what it prints must be a scenario that loads
+    except ScenarioError as exc:
+        _fail(str(exc))
+        return
+    lines = [f"# nadare import {imp.inputs.root}", "#"]
+    lines += [f"# {line}" for line in imp.chosen]
+    lines += [f"# warning: {w}" for w in imp.warnings]
+    typer.echo("\n".join(lines) + "\n\n" + tomli_w.dumps(imp.data), nl=False)
 
 
 def _exit_for(path: Path, stop) -> None:
@@ -122,7 +168,7 @@ def validate(
     """Check a scenario (and each of its variants) as a run would, without writing
     anything; print particle counts and estimates of memory and run time."""
     from nadare.runner import check
-    from nadare.scenario.build import estimate
+    from nadare.scenario.build import estimate, wall_drag_warning
     from nadare.scenario.load import load_scenario
 
     try:
@@ -140,9 +186,13 @@ def validate(
             "terrain walls: those near the release — more are made as the flow moves)"
         )
         typer.echo(f"  neighbours per particle: ~{e['neighbors_per_particle']}")
+        glued = wall_drag_warning(s)
+        if glued:
+            typer.secho(f"  warning: {glued}", fg=typer.colors.YELLOW, err=True)
         typer.echo(f"  memory: ~{e['memory_bytes'] / 2**20:.0f} MiB")
         typer.echo(
-            f"  steps: ~{e['steps']}, run time: ~{e['run_time_s']:.0f} s on 2 cores "
+            f"  steps: ~{e['steps']} (Δt at a peak speed of {e['peak_speed_m_s']:.3g} m/s), "
+            f"run time: ~{e['run_time_s']:.0f} s on 2 cores "
             "(rough: from the benchmark cost per particle-step)"
         )
 
@@ -254,9 +304,10 @@ def _parent_of(s, out: Path) -> tuple[Path, float] | None:
 def _compare(s, out, threads, scheduler, workers, overwrite, stop) -> None:
     import json
 
+    from nadare.runner import default_results
     from nadare.variants import DaskExecutor, LocalExecutor, run_comparison
 
-    out = Path(out) if out else Path("results") / s.name
+    out = Path(out) if out else default_results(s)
     executor = DaskExecutor(scheduler) if scheduler else LocalExecutor(workers)
     typer.echo(
         f"{s.name}: {len(s.variants)} variants "

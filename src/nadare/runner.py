@@ -72,7 +72,7 @@ def run(
         scenario = load_scenario(scenario, overrides)
     elif overrides:
         raise ScenarioError("overrides apply to scenario files, not to Scenario objects")
-    out = Path(out) if out else Path("results") / scenario.name
+    out = Path(out) if out else default_results(scenario)
     scenario = nest.prepare(scenario, out, _parent_runner(threads, quiet, stop))
     s = resolve(scenario)
     geo = check_scenario(s)
@@ -86,6 +86,16 @@ def run(
         return _execute(s, geo, particles, stepper, results, opts)
     finally:
         results.release()
+
+
+def default_results(s: Scenario) -> Path:
+    """A run's results directory when none is given: results/NAME, or Outputs/nadare in
+    the avalanche directory the scenario was imported from (AvaFrame's layout)."""
+    if s.imported is not None:
+        from nadare.scenario.avadir import default_results as in_avalanche_directory
+
+        return in_avalanche_directory(s.imported.avalanche_directory)
+    return Path("results") / s.name
 
 
 def _parent_runner(threads, quiet, stop):

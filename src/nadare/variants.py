@@ -15,6 +15,7 @@ import json
 import logging
 import multiprocessing
 import os
+import shutil
 import signal
 import threading
 import time
@@ -284,6 +285,17 @@ def finished(directory: Path, scenario: Scenario) -> bool:
     )
 
 
+def _collect_peak_files(results: ResultsDirectory, runs: dict[str, Path]) -> None:
+    """Copy every variant's AvaFrame-style peak files (names unique: release and scenario
+    hash) into the comparison's peakFiles/, where AIMEC looks for one module's runs."""
+    for run in runs.values():
+        for src in sorted((Path(run) / "peakFiles").glob("*")):
+            if src.is_file():
+                dst = results.file(f"peakFiles/{src.name}")
+                dst.parent.mkdir(exist_ok=True)
+                shutil.copyfile(src, dst)
+
+
 def run_comparison(
     scenario: Scenario,
     out: Path,
@@ -330,6 +342,7 @@ def run_comparison(
         results.adopt_new(
             lambda: write_comparison(out, runs, title=scenario.name), ("report.md", "report.html")
         )
+        _collect_peak_files(results, runs)
         summary = {
             "scenario": scenario.name,
             "variants": {n: str(out / n) for n, _ in variants},

@@ -318,6 +318,7 @@ OUTPUT_NAMES = (
     "figures/runout.png",
     "figures/kinetic_energy.png",
     "rasters/*",
+    "peakFiles/*",
     "hydrographs/*.csv",
 )
 

@@ -13,6 +13,7 @@ from typing import Any, get_args
 import tomli_w
 from pydantic import BaseModel, ValidationError
 
+from nadare.io.avaframe import is_avalanche_directory
 from nadare.scenario.schema import KeyProblem, Scenario
 
 
@@ -240,27 +241,27 @@ def _read_text(path: Path) -> str:
 
 
 def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:
-    """A validated :class:`Scenario` from a built-in name or a TOML file path; the input
-    files it names must exist."""
+    """A validated :class:`Scenario` from a built-in name, a TOML file path or an AvaFrame
+    avalanche directory (docs/avaframe.md); the input files it names must exist."""
     name_or_path = str(name_or_path)
     path = Path(name_or_path)
     if _file_problem(path) is None:
-        source = str(path)
-        text = _read_text(path)
+        source, base = str(path), path.parent
+        data = _parse(_read_text(path), source)
+    elif is_avalanche_directory(path):
+        source, base = f"avalanche directory {path}", path
+        data = import_avalanche_directory(path).data
     elif name_or_path in builtin_names():
         source = f"built-in scenario '{name_or_path}'"
-        text = builtin_text(name_or_path)
+        base = Path(str(resources.files("nadare.scenario"))) / "builtin"
+        data = _parse(builtin_text(name_or_path), source)
     else:
+        near = difflib.get_close_matches(name_or_path, builtin_names(), n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
         raise ScenarioError(
-            f"no scenario file or built-in scenario named {name_or_path!r}; "
-            f"built-in: {', '.join(builtin_names())}"
+            f"no scenario file, avalanche directory (a folder with Inputs/) or built-in "
+            f"scenario named {name_or_path!r}{hint}; built-in: {', '.join(builtin_names())}"
         )
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
-    except RecursionError:
-        raise ScenarioError(f"{source}: not valid TOML: nested too deeply") from None
     data = apply_overrides(data, overrides or [], source)
     try:
         scenario = Scenario.model_validate(data)
@@ -269,11 +270,31 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
     for key, value in input_files(scenario):
         if "\x00" in value:
             raise ScenarioError(f"{source}: '{key}': a file name cannot hold a NUL character")
-    is_file = _file_problem(path) is None
-    base = path.parent if is_file else Path(str(resources.files("nadare.scenario")))
-    scenario = _absolute_paths(scenario, base if is_file else base / "builtin")
+    scenario = _absolute_paths(scenario, base)
     check_input_files(scenario, source)
     return scenario
+
+
+def _parse(text: str, source: str) -> dict:
+    """A scenario file's TOML as a dict; bad TOML raises :class:`ScenarioError`."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML: nested too deeply") from None
+
+
+def import_avalanche_directory(path: str | Path):
+    """The :class:`~nadare.scenario.avadir.AvalancheImport` of an avalanche directory;
+    its problems raise :class:`ScenarioError`."""
+    from nadare.io.avaframe import AvalancheDirectoryError
+    from nadare.scenario.avadir import avalanche_scenario
+
+    try:
+        return avalanche_scenario(path)
+    except AvalancheDirectoryError as exc:
+        raise ScenarioError(f"avalanche directory {path}: {exc}") from None
 
 
 #: Scenario fields that name files; relative paths are relative to the scenario file.

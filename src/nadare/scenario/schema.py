@@ -171,7 +171,8 @@ class Material(Strict):
     wall_viscosity_m2_s: NonNegative | None = Field(
         default=None,
         description="ν between wall and fluid particles; default = viscosity_m2_s (newtonian) "
-        "or 625 m²/s as printed in the paper (snow models; see SPEC §2)",
+        "or 6.25e-2 m²/s (snow models: SPEC §2's 6.25 × 10⁻² reading; the printed "
+        "625 m²/s glues snow to the bed, docs/rheology.md)",
     )
 
 
@@ -718,6 +719,14 @@ class Limits(Strict):
     max_particles: Annotated[Int, Field(ge=1)] = 2_000_000
 
 
+class Imported(Strict):
+    """Where a scenario was made from (``nadare import`` / ``nadare run AVADIR``) and what
+    of it was not used; the warnings are repeated in run.json."""
+
+    avalanche_directory: Annotated[str, Field(min_length=1)]
+    warnings: list[str] = []
+
+
 class Scenario(Strict):
     name: SafeName
     description: str = ""
@@ -741,6 +750,7 @@ class Scenario(Strict):
     numerics: Numerics
     output: Output = Output()
     limits: Limits = Limits()
+    imported: Imported | None = None
 
     @model_validator(mode="after")
     def _dimensions(self) -> Scenario:

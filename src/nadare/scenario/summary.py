@@ -152,7 +152,12 @@ def _solvers(s: Scenario, tot: Totals) -> dict:
 def run_warnings(s: Scenario, tot: Totals) -> list[str]:
     """What makes a finished run's results doubtful, one sentence each (run.json
     "warnings"; the command line prints them)."""
-    out = []
+    from nadare.scenario.build import wall_drag_warning
+
+    out = list(s.imported.warnings) if s.imported is not None else []
+    glued = wall_drag_warning(s)
+    if glued:
+        out.append(glued)
     if tot.unconverged_steps:
         out.append(
             f"the pressure solve did not reach numerics.pressure_tolerance = "
