@@ -42,6 +42,12 @@ from nadare.step.semi_implicit import SemiImplicitStep, StepSettings
 SNOW_DENSITY = 300.0
 #: ν_wall as printed in the paper, "6.25 × 10^2 m²/s" (SPEC §2; possibly 6.25 × 10⁻²).
 PAPER_WALL_VISCOSITY = 6.25e2
+#: ν_wall of the snow models by default (m²/s): SPEC §2's "6.25 × 10⁻²" reading, the
+#: value every shipped snow scenario uses; the printed 625 m²/s glues snow to the bed
+#: (docs/piles.md, docs/rheology.md).
+SNOW_WALL_VISCOSITY = 6.25e-2
+#: A flow whose wall drag balances gravity below this speed (m/s) is warned about.
+GLUED_SPEED_M_S = 1.0
 
 
 def resolve(scenario: Scenario) -> Scenario:
@@ -53,7 +59,7 @@ def resolve(scenario: Scenario) -> Scenario:
     if s.material.density_kg_m3 is None:
         s.material.density_kg_m3 = SNOW_DENSITY if snow else 1000.0
     if s.material.wall_viscosity_m2_s is None:
-        s.material.wall_viscosity_m2_s = PAPER_WALL_VISCOSITY if snow else s.material.viscosity_m2_s
+        s.material.wall_viscosity_m2_s = SNOW_WALL_VISCOSITY if snow else s.material.viscosity_m2_s
     if s.numerics.fail_speed_m_s is None:
         drop = max(_domain_drop(s), s.numerics.spacing_m)
         with np.errstate(over="ignore"):
@@ -81,7 +87,21 @@ def _domain_drop(s: Scenario) -> float:
             )
     if surf.kind == "parabola":
         return surf.drop_m
-    return 3000.0  # a DEM: a mountain's height
+    return dem_relief(surf.path, surf.crop_m)
+
+
+def dem_relief(path: str, crop: list[float] | None) -> float:
+    """Highest minus lowest valid height of the DEM (over its crop), m: the most that a
+    flow on it can drop. A DEM that cannot be read gives a mountain's height (3000 m):
+    the build then says what is wrong with it."""
+    from nadare.io.gis import GisError, read_dem
+
+    try:
+        data = read_dem(path, tuple(crop) if crop else None).data
+    except (GisError, OSError, ValueError):
+        return 3000.0
+    valid = data[np.isfinite(data)]
+    return float(valid.max() - valid.min()) if valid.size else 3000.0
 
 
 @dataclass
@@ -371,13 +391,8 @@ def estimate(s: Scenario, geo: Geometry | None = None) -> dict:
     radius = max(s.numerics.re_density, s.re_laplacian) + s.numerics.neighbor_skin
     pairs = lattice_offsets(l0, s.dimension, radius * l0).shape[0]
     bytes_per_particle = 8 * (6 * s.dimension + 14) + pairs * (4 + 4)
-    if geo.terrain is not None:
-        lo, hi = geo.walls.bounds()
-        height = min(_domain_drop(s), hi[-1] - lo[-1])
-    else:
-        height = max(np.ptp(np.stack(release_box(r)), axis=0)[-1] for r in s.release)
+    speed = max(peak_speed(s, geo), 1e-3)
     with np.errstate(over="ignore"):
-        speed = max(np.sqrt(2 * abs(s.numerics.gravity_m_s2) * height), 1e-3)
         dt = min(s.numerics.max_dt_s, s.numerics.courant * l0 / speed)
         steps = s.numerics.end_time_s / dt if dt > 0 else math.inf
     steps = int(np.ceil(steps)) if steps < 1e18 else 10**18
@@ -392,8 +407,60 @@ def estimate(s: Scenario, geo: Geometry | None = None) -> dict:
         "neighbors_per_particle": int(pairs),
         "memory_bytes": int(n * bytes_per_particle),
         "steps": steps,
+        "peak_speed_m_s": float(speed),
         "run_time_s": steps * n * us_per_particle_step * 1e-6,
     }
+
+
+def peak_speed(s: Scenario, geo: Geometry) -> float:
+    """Peak flow speed (m/s) for the step estimate. Terrain: the energy line of a
+    frictional slide from the release's top along the run's path (Heim 1932; Körner 1980),
+    v² = 2 g [(z_top − z(s)) − tan φ (s − s_top)], φ the material's friction angle (0 for
+    a Newtonian fluid), the largest v along the path; elsewhere √(2 g H), H the release's
+    height."""
+    g = abs(s.numerics.gravity_m_s2)
+    if geo.terrain is None:
+        height = max(np.ptp(np.stack(release_box(r)), axis=0)[-1] for r in s.release)
+        with np.errstate(over="ignore"):
+            return float(np.sqrt(2 * g * height))
+    t = geo.terrain
+    step = max(s.numerics.spacing_m, 1e-3)
+    seg = np.diff(t.path, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    along = np.concatenate([[0.0], np.cumsum(length)])
+    if along[-1] <= 0:
+        return float(np.sqrt(2 * g * max(_domain_drop(s), step)))
+    count = int(min(max(along[-1] / step, 2), 100_000))
+    s_at = np.linspace(0.0, along[-1], count)
+    plan = np.stack([np.interp(s_at, along, t.path[:, k]) for k in range(t.path.shape[1])], 1)
+    z = t.surface.height(plan[:, 0], None if s.dimension == 2 else plan[:, 1])
+    friction = 0.0 if s.material.rheology == "newtonian" else s.material.friction_angle_deg
+    ahead = (s_at >= t.release_start) & np.isfinite(z)
+    head = (t.release_top - z[ahead]) - np.tan(np.radians(friction)) * (
+        s_at[ahead] - t.release_start
+    )
+    with np.errstate(over="ignore"):
+        return float(np.sqrt(2 * g * max(head.max(initial=0.0), step)))
+
+
+def wall_drag_warning(s: Scenario) -> str | None:
+    """A sentence when ν_wall glues the flow to the bed (None otherwise): the wall drag
+    ρ ν_wall u / l0 on a particle layer of thickness h (the release's, or 1 m) on a 30°
+    slope balances its weight ρ g h sin 30° at u = g h sin 30° l0 / ν_wall; below
+    GLUED_SPEED_M_S the flow barely moves (docs/rheology.md)."""
+    nu = s.material.wall_viscosity_m2_s
+    if not nu or s.numerics.wall_viscosity == "fluid" or s.material.rheology == "newtonian":
+        return None
+    depths = [r.thickness_m for r in s.release if getattr(r, "thickness_m", None)]
+    h = max(depths) if depths else 1.0
+    speed = abs(s.numerics.gravity_m_s2) * h * 0.5 * s.numerics.spacing_m / nu
+    if speed >= GLUED_SPEED_M_S:
+        return None
+    return (
+        f"material.wall_viscosity_m2_s = {nu:g} m²/s glues the snow to the bed: its wall "
+        f"drag balances gravity on a {h:g} m layer on a 30° slope at {speed:.2g} m/s "
+        f"(the snow scenarios use {SNOW_WALL_VISCOSITY:g} m²/s)"
+    )
 
 
 #: Measured cost (µs per particle-step, 2 threads, see benchmarks/RESULTS.md) used by
