@@ -353,3 +353,22 @@ def test_guide_wall_validation():
     nan = lambda x, y: np.full(np.shape(x), np.nan)  # noqa: E731
     with pytest.raises(StructureError, match="guide wall 'd'.*undefined"):
         wall.particles(L0, nan, 0.0, layers=2, wall_layers=2)
+
+
+def test_a_dam_does_not_make_terrain_of_nodata():
+    """A DEM's nodata cells stay no terrain under a dam's raise (whose face formula is
+    finite everywhere): before, np.fmax turned the nodata around avaKot into terrain
+    at the dam face's height and the release lost 94 % of its particles."""
+    from nadare.geometry.terrain import GridSurface, RaisedSurface
+
+    z = np.tile(np.linspace(50.0, 0.0, 51), (21, 1))  # 1 m cells, falling along +x
+    z[:, :10] = np.nan  # nodata up the slope
+    dem = GridSurface(0.0, 0.0, 1.0, 1.0, z)
+    dam = Dam("d", crest=np.array([[30.0, 2.0], [30.0, 18.0]]), slope_deg=60.0, height=3.0)
+    bed = RaisedSurface(dem, [dam.surface])
+    x = np.array([2.0, 5.0, 30.0, 40.0])
+    y = np.full(4, 10.0)
+    h = bed.height(x, y)
+    assert np.isnan(h[:2]).all()
+    assert h[2] == pytest.approx(dem.height(x[2:3], y[2:3])[0] + 3.0)
+    assert h[3] == pytest.approx(dem.height(x[3:], y[3:])[0])

@@ -210,9 +210,12 @@ class RaisedSurface:
     raises: list = field(default_factory=list)
 
     def height(self, x, y=None):
+        """max(base, each raise) where the base is terrain; NaN (no terrain: outside a
+        DEM, its nodata cells) stays NaN — a dam does not make terrain of nodata."""
         h = self.base.height(x, y)
         for r in self.raises:
-            h = np.fmax(h, r(x, y, self.base.height))
+            raised = r(x, y, self.base.height)
+            h = np.where(np.isnan(raised), h, np.maximum(h, raised))
         return h
 
     def extent(self):
