@@ -155,6 +155,46 @@ def rasterize_sum(x, y, value, like: Raster) -> np.ndarray:
     return _rasterize(*_rasterize_args(x, y, value, like), 1)
 
 
+@njit(cache=True)
+def _spread(x, y, v, c, a, f, e, rows, cols, radius):
+    out = np.zeros((rows, cols))
+    ri = radius / abs(a)
+    rj = radius / abs(e) if rows > 1 else 0.0
+    for k in range(x.shape[0]):
+        val = v[k]
+        if not np.isfinite(val):
+            continue
+        fi = (x[k] - c) / a
+        fj = (y[k] - f) / e if rows > 1 else 0.5
+        i0 = max(int(np.floor(fi - ri)), 0)
+        i1 = min(int(np.floor(fi + ri)), cols - 1)
+        j0 = max(int(np.floor(fj - rj)), 0)
+        j1 = min(int(np.floor(fj + rj)), rows - 1)
+        norm = ri * (rj if rj > 0.0 else 1.0)
+        for j in range(j0, j1 + 1):
+            wy = 1.0 if rj == 0.0 else max(0.0, 1.0 - abs(j + 0.5 - fj) / rj)
+            for i in range(i0, i1 + 1):
+                w = wy * max(0.0, 1.0 - abs(i + 0.5 - fi) / ri)
+                if w > 0.0:
+                    out[j, i] += val * w / norm
+    return out
+
+
+def rasterize_spread(x, y, value, like: Raster, radius: float) -> np.ndarray:
+    """Per cell of ``like`` (row 0 = north), the kernel density estimate of ``value``
+    times the cell's plan area: Σ value · W(centre − point) dx dy with the product tent
+    kernel W = (1 − |Δx|/R)(1 − |Δy|/R) / R², R = ``radius`` (m), evaluated at the cell
+    centres. A lattice of points at spacing l0 reads exactly uniform for R = l0 or 2 l0
+    whatever the cell size (the tent's transform vanishes at the lattice's frequencies);
+    the total is kept to the accuracy of sampling W at the centres (about 1 % for
+    R ≥ 2 cells), and exactly on average. R must exceed the cell size (else use
+    :func:`rasterize_sum`); a one-row grid (2D runs) spreads along x only."""
+    dx, dy = like.cell_size
+    if not radius > max(dx, dy if like.shape[0] > 1 else 0.0):
+        raise ValueError(f"kernel radius {radius} m must exceed the cell size {dx} × {dy} m")
+    return _spread(*_rasterize_args(x, y, value, like), float(radius))
+
+
 def extent_polygon(x, y, radius: float, quad_segs: int = 4):
     """Union of discs of ``radius`` around the points (x, y), simplified to radius/4.
 
