@@ -267,3 +267,27 @@ def test_defaults_for_a_dem_come_from_the_dem(tmp_path):
     e = estimate(sr, geo)
     head = (np.tan(np.radians(SLOPE_DEG)) - np.tan(np.radians(24.0))) * (58.0 - 6.0)
     assert e["peak_speed_m_s"] == pytest.approx(np.sqrt(2 * 9.81 * head), rel=0.05)
+
+
+def test_a_dem_run_can_choose_its_raster_cell(tmp_path):
+    """output.raster_cell_m on a DEM run: cells of that size from the DEM's north-west
+    corner over its extent, in the DEM's format and CRS (default: the DEM's own grid)."""
+    root = avalanche_directory(tmp_path / "avaCell", extras=False)
+    dem_path = root / "Inputs" / "slope.asc"
+    with rasterio.open(dem_path) as ds:
+        dem_shape, dem_bounds = ds.shape, ds.bounds
+    ((_, _, own),) = runner.check(load_scenario(root, ["numerics.spacing_m=0.2"]))
+    assert own.terrain.grid.shape == dem_shape
+    ((_, _, fine),) = runner.check(
+        load_scenario(root, ["numerics.spacing_m=0.2", "output.raster_cell_m=0.5"])
+    )
+    g = fine.terrain.grid
+    assert g.shape == (2 * dem_shape[0], 2 * dem_shape[1]) and g.cell_size == (0.5, 0.5)
+    assert g.bounds == pytest.approx(
+        (dem_bounds.left, dem_bounds.bottom, dem_bounds.right, dem_bounds.top)
+    )
+    assert g.driver == "AAIGrid"
+    # the bed's height at the cell centres (the plane, away from the dam)
+    xc, yc = g.x_centers[10], g.y_centers[4]
+    assert g.data[4, 10] == pytest.approx(_height(xc), abs=1e-6)
+    assert np.isfinite(yc)

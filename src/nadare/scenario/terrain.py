@@ -159,19 +159,33 @@ def _whole_surface(s: Scenario) -> tuple[Surface, Raster | None, object, list[st
 
 
 def _output_grid(s: Scenario, surface: Surface, dem: Raster | None) -> Raster:
-    if dem is not None:
+    """The peak rasters' grid: the DEM's (its cells, CRS and format), or with
+    ``output.raster_cell_m`` cells of that size from the DEM's north-west corner over
+    its extent (heights of the bed at the centres, NaN off the terrain); analytic
+    terrain: cells of raster_cell_m (default 2 l0) over the surface's extent."""
+    cell = s.output.raster_cell_m
+    if dem is not None and cell is None:
         return dem
-    cell = s.output.raster_cell_m or 2 * s.numerics.spacing_m
-    xmin, xmax, ymin, ymax = surface.extent()
-    if s.dimension == 2:
-        ymin, ymax = -0.5 * cell, 0.5 * cell
-    cols = max(1, int(np.ceil((xmax - xmin) / cell)))
-    rows = max(1, int(np.ceil((ymax - ymin) / cell)))
-    transform = rasterio.Affine(cell, 0.0, xmin, 0.0, -cell, ymin + rows * cell)
+    cell = cell or 2 * s.numerics.spacing_m
+    if dem is not None:
+        xmin, ymin, xmax, ymax = dem.bounds
+        top = ymax
+        cols = max(1, int(np.ceil((xmax - xmin) / cell - 1e-9)))
+        rows = max(1, int(np.ceil((ymax - ymin) / cell - 1e-9)))
+    else:
+        xmin, xmax, ymin, ymax = surface.extent()
+        if s.dimension == 2:
+            ymin, ymax = -0.5 * cell, 0.5 * cell
+        cols = max(1, int(np.ceil((xmax - xmin) / cell)))
+        rows = max(1, int(np.ceil((ymax - ymin) / cell)))
+        top = ymin + rows * cell
+    transform = rasterio.Affine(cell, 0.0, xmin, 0.0, -cell, top)
     xc = xmin + (np.arange(cols) + 0.5) * cell
-    yc = ymin + rows * cell - (np.arange(rows) + 0.5) * cell
+    yc = top - (np.arange(rows) + 0.5) * cell
     xx, yy = np.meshgrid(xc, yc)
     z = surface.height(xx.ravel(), None if s.dimension == 2 else yy.ravel()).reshape(xx.shape)
+    if dem is not None:
+        return Raster(data=z, transform=transform, crs=dem.crs, driver=dem.driver, path=None)
     return Raster(data=z, transform=transform, crs=None, driver="GTiff", path=None)
 
 
