@@ -291,3 +291,9 @@ def test_a_dem_run_can_choose_its_raster_cell(tmp_path):
     xc, yc = g.x_centers[10], g.y_centers[4]
     assert g.data[4, 10] == pytest.approx(_height(xc), abs=1e-6)
     assert np.isfinite(yc)
+
+
+def test_a_raster_cell_far_too_small_for_a_dem_is_refused_before_it_is_built(tmp_path):
+    root = avalanche_directory(tmp_path / "avaTiny", extras=False)
+    with pytest.raises(ScenarioError, match="output rasters"):
+        runner.check(load_scenario(root, ["output.raster_cell_m=1e-5"]))

@@ -913,7 +913,8 @@ def _terrain_size(s, surface, dem, layers, margin, solids, cover, release_pairs)
 
 
 def _table_sizes(s, surface, dem) -> list[SizePart]:
-    """The surface lattice's lookup tables and (analytic terrain) the output rasters."""
+    """The surface lattice's lookup tables and the output rasters (unless they are the
+    DEM's own grid)."""
     l0, dim = s.numerics.spacing_m, s.dimension
     xmin, xmax, ymin, ymax = surface.extent()
     step = min(dem.cell_size) if dem is not None else l0 / 2
@@ -928,7 +929,7 @@ def _table_sizes(s, surface, dem) -> list[SizePart]:
             nx * ny * 8 * 16,
         )
     ]
-    if dem is None:
+    if dem is None or s.output.raster_cell_m is not None:
         cell = s.output.raster_cell_m or 2 * l0
         with np.errstate(over="ignore"):
             cols = np.ceil((xmax - xmin) / cell)
