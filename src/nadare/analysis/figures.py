@@ -103,15 +103,23 @@ def plot_particles(
 
 
 def plot_timeseries(results: Path) -> Path:
-    """Front position, max speed and kinetic energy against time (figures/timeseries.png)."""
+    """Front, max speed and kinetic energy against time (figures/timeseries.png). The
+    front is front_s — the distance (m) along the path from the release's top — where
+    the table has it (terrain runs), else front, the front's x (m; tanks, channels)."""
     results = Path(results)
     table = read_table(results / "timeseries.csv")
     t = np.asarray(table["t"])
+    along = np.isfinite(np.asarray(table.get("front_s", []), dtype=float)).any()
+    front, front_label = (
+        ("front_s", "front along the path\nfrom the release top (m)")
+        if along
+        else ("front", "front position x (m)")
+    )
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True, dpi=110)
     for ax, key, label in zip(
         axes,
-        ["front", "max_speed", "kinetic_energy"],
-        ["front position (m)", "max speed (m/s)", "kinetic energy (J or J/m)"],
+        [front, "max_speed", "kinetic_energy"],
+        [front_label, "max speed (m/s)", "kinetic energy (J or J/m)"],
         strict=True,
     ):
         ax.plot(t, table[key])

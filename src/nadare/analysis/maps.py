@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 
 from nadare.io.gis import Raster, crs_label
 
-__all__ = ["flow_view", "hillshade", "map_figure", "plot_map"]
+__all__ = ["flow_view", "hillshade", "map_figure", "map_levels", "nice_levels", "plot_map"]
 
 #: (xmin, ymin, xmax, ymax) of a map view, in the DEM's CRS (m).
 Box = tuple[float, float, float, float]
@@ -349,3 +349,80 @@ def plot_map(
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
     return path
+
+
+#: Pressure thresholds of hazard zoning (kPa) kept as class limits of an adaptive ppr map
+#: when they fall inside its range: 1 kPa (AIMEC's runout threshold, the Austrian yellow
+#: zone), 10 kPa (the Austrian red zone), 30 kPa (the Swiss red zone).
+PRESSURE_THRESHOLDS_KPA = (1.0, 10.0, 30.0)
+
+#: Levels of a map whose field has no positive cell (nothing is drawn with them).
+FALLBACK_LEVELS = {"pft": (0.1, 0.5, 1.0), "pfv": (1.0, 5.0, 10.0), "ppr": (1.0, 10.0, 30.0)}
+
+
+def _tidy(x: float) -> float:
+    return float(f"{x:.12g}")
+
+
+def _one_two_five(lo: float, hi: float) -> list[float]:
+    """The numbers 1, 2, 5 × 10^k in [lo, hi] (lo > 0), increasing."""
+    out = []
+    for k in range(int(np.floor(np.log10(lo))) - 1, int(np.ceil(np.log10(hi))) + 1):
+        out += [_tidy(m * 10.0**k) for m in (1.0, 2.0, 5.0) if lo <= m * 10.0**k <= hi]
+    return out
+
+
+def _spread(candidates: list[float], n: int) -> list[float]:
+    """At most ``n`` of the increasing ``candidates``, evenly spaced by index, the last kept."""
+    if len(candidates) <= n:
+        return list(candidates)
+    idx = np.linspace(0, len(candidates) - 1, n).round().astype(int)
+    return [candidates[i] for i in dict.fromkeys(idx.tolist())]
+
+
+def nice_levels(
+    values, n: int = 3, thresholds: Sequence[float] = (), low_quantile: float = 0.05
+) -> list[float] | None:
+    """Class limits for a map of ``values`` (any shape, NaN and cells ≤ 0 ignored), from the
+    data: ``n`` round numbers between the ``low_quantile`` of the positive cells (``lo``)
+    and their maximum (``hi``), plus the ``thresholds`` inside that range; None when no
+    cell is positive.
+
+    The first limit is the largest round number ≤ ``lo`` (so at least 1 − low_quantile of
+    the flow's cells are drawn), the others are spread (on a log scale) over the round
+    numbers in (first, ``hi``]. Round numbers are 1, 2, 5 × 10^k when ``hi`` / first ≥ 10,
+    else the ticks of a linear scale (steps 1, 2, 2.5, 5 × 10^k, matplotlib's MaxNLocator).
+    The limits increase and never exceed ``hi``, so the top class always holds the peak.
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v) & (v > 0)]
+    if v.size == 0:
+        return None
+    lo, hi = float(np.quantile(v, low_quantile)), float(v.max())
+    series = _one_two_five(lo / 10.0, hi)
+    first = max([c for c in series if c <= lo], default=_tidy(lo))
+    if hi / first >= 10.0:
+        rest = [c for c in series if first < c <= hi]
+    else:
+        ticks = MaxNLocator(nbins=n, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
+        ticks = [_tidy(t) for t in ticks if t > 0]
+        first = max([t for t in ticks if t <= lo], default=first)
+        rest = [t for t in ticks if first < t <= hi]
+    levels = {first, *_spread(rest, n - 1)}
+    levels |= {float(t) for t in thresholds if first <= t <= hi}
+    return sorted(levels)
+
+
+def map_levels(name: str, data, given: Sequence[float] | None) -> list[float]:
+    """The class limits of the map of field ``name`` ("pft", "pfv", "ppr"; anything else
+    is a thickness in m): ``given`` as it is when the scenario sets them ([output]
+    thickness_levels_m, speed_levels_m_s, pressure_levels_kpa), else
+    :func:`nice_levels` of ``data`` (with :data:`PRESSURE_THRESHOLDS_KPA` for ppr), else
+    (no positive cell) :data:`FALLBACK_LEVELS`."""
+    if given is not None:
+        return [float(v) for v in given]
+    thresholds = PRESSURE_THRESHOLDS_KPA if name == "ppr" else ()
+    auto = nice_levels(data, thresholds=thresholds)
+    return auto if auto is not None else list(FALLBACK_LEVELS.get(name, FALLBACK_LEVELS["pft"]))

@@ -10,7 +10,7 @@ import numpy as np
 import rasterio
 from shapely.geometry import LineString, box
 
-from nadare.analysis.maps import plot_map
+from nadare.analysis.maps import map_levels, plot_map
 from nadare.geometry.grid import Raster
 from nadare.geometry.terrain import Window
 from nadare.geometry.terrain_geometry import TerrainGeometry
@@ -70,7 +70,7 @@ def draw_nest_map(out: Path, s: Scenario, terrain: TerrainGeometry) -> Path:
         field,
         title,
         "parent's pft (m)",
-        levels=list(s.output.thickness_levels_m),
+        levels=map_levels("pft", field, s.output.thickness_levels_m),
         outlines=outlines,
         lines=lines,
     )

@@ -13,11 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from shapely.geometry import LineString
 
 from nadare.analysis.figures import plot_hydrograph, plot_particles, plot_timeseries
-from nadare.analysis.maps import Box, flow_view, plot_map
+from nadare.analysis.maps import Box, flow_view, map_levels, plot_map
 from nadare.geometry.grid import with_crs
+from nadare.geometry.path import path_coordinate
 from nadare.geometry.terrain_geometry import TerrainGeometry
 from nadare.io.gis import write_geojson, write_raster
 from nadare.io.results import (
@@ -28,6 +30,7 @@ from nadare.io.results import (
     SnapshotWriter,
     TimeseriesWriter,
 )
+from nadare.io.tables import read_table
 from nadare.scenario.load import scenario_hash
 from nadare.scenario.schema import Scenario
 from nadare.simulation.diagnostics import Diagnostic
@@ -147,7 +150,10 @@ class RunOutputs:
         if self.terrain is None:
             return None
         self._view = self._map_view()
+        peak = self.diagnostics["peak_fields"]
+        self._fields = peak.final_fields(sim)  # for the maps' levels and the ppr runout
         out = self._rasters(sim)
+        out.update(self._runout(peak.grid, self._fields["ppr"][0]))
         self._extent()
         if self.s.dimension == 3:
             out["path"] = self._path()
@@ -225,10 +231,35 @@ class RunOutputs:
         return written
 
     def _levels(self, name: str) -> list[float]:
+        """The class limits of map_<name>: [output]'s levels when set, else from the
+        field's data (:func:`nadare.analysis.maps.map_levels`)."""
         o = self.s.output
-        return {"pfv": o.speed_levels_m_s, "ppr": o.pressure_levels_kpa}.get(
+        given = {"pfv": o.speed_levels_m_s, "ppr": o.pressure_levels_kpa}.get(
             name, o.thickness_levels_m
         )
+        fields = getattr(self, "_fields", None) or {}
+        data = fields[name][0] if name in fields else None
+        return map_levels(name, data if data is not None else np.zeros(0), given)
+
+    def _runout(self, grid, ppr: np.ndarray) -> dict[str, Any]:
+        """run.json's runout keys: the front's (max of timeseries front_s, from the
+        release's top) and the peak pressure's (AIMEC, :func:`ppr_runout`, from the
+        path's start), see docs/report.md."""
+        t = self.terrain
+        out = front_runout(self.results.file("timeseries.csv"))
+        out["release_top_path_m"] = float(t.release_start)
+        out.update(
+            ppr_runout(
+                t.path,
+                grid,
+                ppr,
+                self.s.output.runout_pressure_kpa,
+                t.surface.height,
+                t.release_start,
+                t.release_top,
+            )
+        )
+        return out
 
     def _extent(self) -> None:
         """extent.geojson (one polygon per time reached) and its map."""
@@ -402,6 +433,113 @@ def map_view(map_extent: str, grid, pft: np.ndarray, extents=()) -> Box | None:
     if map_extent == "dem":
         return None
     return flow_view(grid, np.nan_to_num(np.asarray(pft, dtype=float)) > 0, extents)
+
+
+#: Half the width (m) of the band around the path in which peak-pressure cells count for
+#: the runout: AvaFrame's ana3AIMEC analyses a domain ``domainWidth`` = 600 m wide
+#: around the path by default.
+RUNOUT_HALF_WIDTH_M = 300.0
+
+
+def front_runout(timeseries: Path) -> dict[str, Any]:
+    """The front's runout from timeseries.csv: ``runout_front_m`` = the largest front_s
+    (m; distance along the path of the leading fluid particle with enough fluid
+    neighbours, from the release's top, see simulation/diagnostics/path_front.py) and
+    ``travel_angle_front_deg`` (°) in that row; None where the table has no front_s."""
+    out: dict[str, Any] = {"runout_front_m": None, "travel_angle_front_deg": None}
+    try:
+        table = read_table(Path(timeseries))
+    except (OSError, ValueError):
+        return out
+    s = np.asarray(table.get("front_s", []), dtype=float)
+    if not np.isfinite(s).any():
+        return out
+    k = int(np.nanargmax(s))
+    out["runout_front_m"] = float(s[k])
+    angle = np.asarray(table.get("travel_angle_deg", []), dtype=float)
+    if k < angle.size and np.isfinite(angle[k]):
+        out["travel_angle_front_deg"] = float(angle[k])
+    return out
+
+
+def ppr_runout(
+    path: np.ndarray,
+    grid,
+    ppr: np.ndarray,
+    threshold_kpa: float,
+    height,
+    release_start: float = 0.0,
+    release_top: float = 0.0,
+    half_width_m: float = RUNOUT_HALF_WIDTH_M,
+) -> dict[str, Any]:
+    """The runout of the peak pressure as AvaFrame's AIMEC measures it (Fischer 2013,
+    "A novel approach to evaluate and compare computational snow avalanche simulation",
+    NHESS 13, 1655–1667; AvaFrame docs, ana3AIMEC): the distance along the path to the
+    farthest point where the peak pressure reaches ``threshold_kpa`` (AIMEC's default
+    1 kPa).
+
+    ``path``: the plan polyline (k, 2) (2D: (k, 1), x only); ``grid``: the raster of
+    ``ppr`` (kPa, rows × cols, row 0 = north, NaN = nodata); ``height(x, y)``: the bed
+    elevation (m; 2D ``height(x)``); ``release_start``: the path coordinate (m) of the
+    release's top, ``release_top`` its elevation (m). The cells with ppr ≥ threshold
+    whose centres lie within ``half_width_m`` of the path line (3D; AIMEC's domain width
+    around the path) are projected onto the path (:func:`path_coordinate`, which
+    extends the first and last segments); the largest coordinate is the runout point,
+    placed on the path line (on the cell's centre beyond the path's end).
+
+    Returns ``runout_ppr_m`` (m, from the path's start, AIMEC's s of the runout point),
+    ``runout_ppr_from_release_m`` (m, from the release's top), ``runout_ppr_point``
+    [x, y, z] (m; 2D [x, z]), ``travel_angle_ppr_deg`` α = atan(Δz / Δs) (°; Δz the drop
+    from the release's top to the runout point, Δs their horizontal distance along the
+    path), ``runout_pressure_kpa`` and ``runout_half_width_m``; the first four None
+    when no cell reaches the threshold.
+    """
+    path = np.asarray(path, dtype=float)
+    plan_2d = path.shape[1] == 1
+    out: dict[str, Any] = {
+        "runout_ppr_m": None,
+        "runout_ppr_from_release_m": None,
+        "runout_ppr_point": None,
+        "travel_angle_ppr_deg": None,
+        "runout_pressure_kpa": float(threshold_kpa),
+        "runout_half_width_m": None if plan_2d else float(half_width_m),
+    }
+    values = np.asarray(ppr, dtype=float)
+    hit = np.isfinite(values) & (values >= threshold_kpa)
+    if not hit.any():
+        return out
+    rows, cols = np.nonzero(hit)
+    x, y = np.asarray(grid.x_centers)[cols], np.asarray(grid.y_centers)[rows]
+    if plan_2d:
+        s = path_coordinate(path, x[:, None])
+    else:
+        line = LineString(path)
+        near = shapely.distance(line, shapely.points(x, y)) <= half_width_m
+        if not near.any():
+            return out
+        x, y = x[near], y[near]
+        s = path_coordinate(path, np.column_stack([x, y]))
+    k = int(np.argmax(s))
+    runout = float(s[k])
+    if plan_2d:
+        px = float(path[0, 0] + runout)
+        z = float(np.asarray(height(np.array([px])), dtype=float).ravel()[0])
+        point = [px, z]
+    else:
+        if 0.0 <= runout <= line.length:
+            p = line.interpolate(runout)
+            px, py = float(p.x), float(p.y)
+        else:
+            px, py = float(x[k]), float(y[k])
+        z = float(np.asarray(height(np.array([px]), np.array([py])), dtype=float).ravel()[0])
+        point = [px, py, z]
+    along = runout - float(release_start)
+    out["runout_ppr_m"] = runout
+    out["runout_ppr_from_release_m"] = along
+    out["runout_ppr_point"] = point
+    if along > 0 and np.isfinite(z):
+        out["travel_angle_ppr_deg"] = float(np.degrees(np.arctan2(release_top - z, along)))
+    return out
 
 
 def _snapshot_figure(results: ResultsDirectory, spacing: float, name: str):

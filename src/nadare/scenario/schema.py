@@ -697,9 +697,23 @@ class Output(Strict):
         "x axis through the release (analytic) or the steepest descent from the release (DEM)",
     )
     path_file: Annotated[str, Field(min_length=1)] | None = None
-    pressure_levels_kpa: list[Positive] = [1.0, 10.0, 30.0]
-    thickness_levels_m: list[Positive] = [0.1, 0.5, 1.0]
-    speed_levels_m_s: list[Positive] = [1.0, 5.0, 10.0]
+    pressure_levels_kpa: list[Positive] | None = Field(
+        default=None,
+        description="class limits of map_ppr (kPa); default from the data (docs/gis.md)",
+    )
+    thickness_levels_m: list[Positive] | None = Field(
+        default=None,
+        description="class limits of map_pft, map_deposit, map_erosion (m); default from the data",
+    )
+    speed_levels_m_s: list[Positive] | None = Field(
+        default=None,
+        description="class limits of map_pfv (m/s); default from the data",
+    )
+    runout_pressure_kpa: Positive = Field(
+        default=1.0,
+        description="peak pressure (kPa) whose farthest cell along the path is the runout "
+        "(run.json runout_ppr_m; AIMEC's default 1 kPa)",
+    )
     map_extent: Literal["flow", "dem"] = Field(
         default="flow",
         description="what the map figures show: 'flow' zooms to the cells the flow "

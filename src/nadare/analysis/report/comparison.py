@@ -87,7 +87,13 @@ def _add_key_numbers(
     keys = {name: key_numbers(d) for name, d in data.items()}
     deposits = {name: deposit_upstream(d.path, d.scenario) for name, d in data.items()}
 
-    header = ["variant", "status", "stop time (s)", "runout (m)", "max speed (m/s)"]
+    header = ["variant", "status", "stop time (s)", "runout front (m)", "max speed (m/s)"]
+    show_ppr = any(k.get("runout_ppr_m") is not None for k in keys.values())
+    if show_ppr:
+        threshold = next(
+            k["runout_pressure_kpa"] for k in keys.values() if k.get("runout_ppr_m") is not None
+        )
+        header.insert(4, f"runout ppr ≥ {fmt(threshold, 3)} kPa (m)")
     header += [f"passed {g}" for g in gates]
     header += [f"peak force {s} (kN)" for s in structs]
     show_deposit = any(v is not None for v in deposits.values())
@@ -103,6 +109,8 @@ def _add_key_numbers(
             fmt(k["runout_m"], 4) + ("" if k["runout_column"] != "front" else " (x)"),
             fmt(k["max_speed_m_s"]),
         ]
+        if show_ppr:
+            row.insert(4, fmt(k.get("runout_ppr_m"), 4))
         row += [fmt_count(k["gates"].get(g, (None, None))[0]) for g in gates]
         row += [
             fmt(None if (f := k["structures"].get(s, (None, None))[0]) is None else f / 1000.0)
@@ -115,10 +123,17 @@ def _add_key_numbers(
     doc.h("Key numbers")
     doc.table(header, rows)
     notes = [
-        "runout: max of front_s (distance along the path) where present, else of front (x, "
-        "marked (x))",
+        "runout front: max of front_s (the flow's front, distance along the path from the "
+        "release top) where present, else of front (x, marked (x))",
         "passed: particles that crossed the gate by the end of the run",
     ]
+    if show_ppr:
+        notes.insert(
+            1,
+            "runout ppr: distance along the path, from its start, to the farthest cell whose "
+            "peak pressure reaches the threshold (AIMEC's runout; run.json terrain."
+            "runout_ppr_m; the threshold of the first run that has one)",
+        )
     if show_deposit:
         notes.append(
             "deposit upstream: deposited particles in the final checkpoint with x below the "

@@ -175,6 +175,21 @@ def runout_column(table: dict[str, list[float]]) -> str | None:
     return None
 
 
+def ppr_runout_numbers(run: dict) -> dict[str, Any]:
+    """The peak-pressure runout of run.json's terrain entry (scenario/outputs.py
+    ppr_runout, after AIMEC: Fischer 2013; AvaFrame ana3AIMEC): ``runout_ppr_m`` (m,
+    along the path from its start), ``runout_ppr_from_release_m`` (m, from the release's
+    top), ``runout_pressure_kpa`` (the threshold, kPa), ``travel_angle_ppr_deg`` (α, °);
+    each None where run.json lacks it (a tank or channel, an older run)."""
+    keys = (
+        "runout_ppr_m",
+        "runout_ppr_from_release_m",
+        "runout_pressure_kpa",
+        "travel_angle_ppr_deg",
+    )
+    return {k: _get(run, "terrain", k) for k in keys}
+
+
 def mass_balance(timeseries: dict[str, list[float]]) -> dict[str, Any] | None:
     """Initial and final flowing/deposited/erodible/lost (and outflow) counts and whether
     their sum stayed constant over the rows."""
@@ -215,6 +230,7 @@ def key_numbers(data: RunData) -> dict[str, Any]:
     out["runout_column"] = col
     out["runout_m"] = _max(ts.get(col)) if col else None
     out["travel_angle_deg"] = _last(ts.get("travel_angle_deg"))
+    out.update(ppr_runout_numbers(run))
     out["max_speed_m_s"] = _max(ts.get("max_speed"))
     ppr = _get(run, "terrain", "ppr", "max")
     if ppr is not None:

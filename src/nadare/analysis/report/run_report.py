@@ -248,13 +248,14 @@ def _describe(d: dict, skip=()) -> str:
 def _key_rows(k: dict) -> list[list[str]]:
     rows = []
     label = {
-        "front_s": "runout (max front distance along the path)",
+        "front_s": "runout, front of the flow (max front_s: along the path from the release top)",
         "front": "runout (max front position)",
     }
     if k["runout_column"]:
         rows.append([label[k["runout_column"]], fmt(k["runout_m"], 4, "m")])
     if k["travel_angle_deg"] is not None:
-        rows.append(["travel angle at the end", fmt(k["travel_angle_deg"], 3, "°")])
+        rows.append(["travel angle of the front at the end", fmt(k["travel_angle_deg"], 3, "°")])
+    rows += _ppr_runout_rows(k)
     if k["max_speed_m_s"] is not None:
         rows.append(["max speed", fmt(k["max_speed_m_s"], 3, "m/s")])
     if k["max_pressure"] is not None:
@@ -272,6 +273,38 @@ def _key_rows(k: dict) -> list[list[str]]:
             else f"not stopped (end at {fmt(k['end_time_s'], 4, 's')})",
         ]
     )
+    return rows
+
+
+def _ppr_runout_rows(k: dict) -> list[list[str]]:
+    """The peak-pressure runout (AIMEC's definition: Fischer 2013; AvaFrame ana3AIMEC) and
+    its travel angle α, where run.json has them."""
+    threshold = k.get("runout_pressure_kpa")
+    if threshold is None:
+        return []
+    ppr = f"ppr ≥ {fmt(threshold, 3)} kPa"
+    if k.get("runout_ppr_m") is None:
+        return [[f"runout, peak pressure ({ppr}, AIMEC)", f"no cell reached {ppr}"]]
+    rows = [
+        [
+            f"runout, peak pressure ({ppr}, AIMEC: along the path from its start)",
+            fmt(k["runout_ppr_m"], 4, "m"),
+        ]
+    ]
+    if k.get("runout_ppr_from_release_m") is not None:
+        rows.append(
+            [
+                f"runout, peak pressure ({ppr}) from the release top",
+                fmt(k["runout_ppr_from_release_m"], 4, "m"),
+            ]
+        )
+    if k.get("travel_angle_ppr_deg") is not None:
+        rows.append(
+            [
+                f"travel angle α, release top to the {ppr} runout point",
+                fmt(k["travel_angle_ppr_deg"], 3, "°"),
+            ]
+        )
     return rows
 
 
