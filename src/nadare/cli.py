@@ -89,6 +89,10 @@ def run(
             else:
                 _announce_import(scenario)
                 s = load_scenario(scenario or DEFAULT_SCENARIO, set_ or [])
+                if s.ensemble is not None:  # the members run as variants m000, m001, …
+                    from nadare.ensemble import ensemble_scenario
+
+                    s = ensemble_scenario(s)
                 if s.variants:
                     _compare(s, out, threads, scheduler, workers, overwrite, stop)
                     return

@@ -315,6 +315,11 @@ def run_comparison(
     from nadare.runner import _parent_runner, check
 
     out = Path(out)
+    ensemble = scenario.ensemble  # members drawn as variants m000, … (nadare.ensemble)
+    if ensemble is not None:
+        from nadare.ensemble import ensemble_scenario, member_base
+
+        scenario = member_base(ensemble_scenario(scenario))
     variants = [(n, s) for n, s, _ in check(scenario)]
     if scenario.nest is not None:  # one parent run, shared by the variants that share it
         parent = _parent_runner(threads, True, stop)
@@ -349,6 +354,12 @@ def run_comparison(
             "ran": [n for n, _ in todo],
             "executor": type(executor).__name__,
         }
+        if ensemble is not None:
+            from nadare.ensemble import write_ensemble
+
+            with_ensemble = scenario.model_copy(update={"ensemble": ensemble})
+            write_ensemble(results, with_ensemble, runs, summary["ran"])
+            summary["ensemble"] = "ensemble.json"
         if stop is not None and stop():
             summary["interrupted"] = stop()
         results.write_text("variants.json", json.dumps(summary, indent=2) + "\n")

@@ -596,6 +596,112 @@ class Variant(Strict):
     description: str = ""
 
 
+#: At most this many members in an ensemble (each is a whole run).
+MAX_MEMBERS = 10000
+#: Fields of the member rasters whose exceedance probabilities an ensemble writes.
+EXCEEDANCE_FIELDS = ("ppr", "pft", "pfv", "deposit")
+
+
+class EnsembleInput(Strict):
+    """One uncertain input of an ensemble: a dotted scenario ``key`` (as ``--set``
+    names it, e.g. ``material.cohesion_pa`` or ``release.0.thickness_m``) drawn from a
+    distribution, in the key's own unit. ``uniform``: low ≤ x < high; ``normal``: mean,
+    std, optionally truncated to [low, high]; ``lognormal``: median, sigma (of ln x)."""
+
+    key: Annotated[str, Field(min_length=1)]
+    distribution: Literal["uniform", "normal", "lognormal"]
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: Positive | None = None
+    median: Positive | None = None
+    sigma: Positive | None = None
+
+    @model_validator(mode="after")
+    def _parameters(self) -> EnsembleInput:
+        needs = {
+            "uniform": ("low", "high"),
+            "normal": ("mean", "std"),
+            "lognormal": ("median", "sigma"),
+        }
+        allowed = {
+            "uniform": ("low", "high"),
+            "normal": ("mean", "std", "low", "high"),
+            "lognormal": ("median", "sigma"),
+        }[self.distribution]
+        for name in needs[self.distribution]:
+            if getattr(self, name) is None:
+                raise KeyProblem(
+                    name, f"is needed by distribution = {self.distribution!r}", show_value=False
+                )
+        for name in ("low", "high", "mean", "std", "median", "sigma"):
+            if name not in allowed and getattr(self, name) is not None:
+                raise KeyProblem(
+                    name,
+                    f"does not go with distribution = {self.distribution!r} (it takes "
+                    f"{', '.join(allowed)})",
+                    getattr(self, name),
+                )
+        if self.low is not None and self.high is not None and not self.high > self.low:
+            raise KeyProblem("high", f"must be > low ({self.low})", self.high)
+        if self.distribution == "normal":
+            lo = -math.inf if self.low is None else (self.low - self.mean) / self.std
+            hi = math.inf if self.high is None else (self.high - self.mean) / self.std
+            if hi < -6 or lo > 6:
+                raise KeyProblem(
+                    "low" if lo > 6 else "high",
+                    "leaves the truncated normal more than 6 std from its mean "
+                    "(almost no draw would fall inside)",
+                    self.low if lo > 6 else self.high,
+                )
+        return self
+
+
+def _exceedance(value: dict[str, list[float]]) -> dict[str, list[float]]:
+    for name, levels in value.items():
+        if not levels:
+            raise KeyProblem(name, "needs at least one threshold", levels)
+        if any(b <= a for a, b in zip(levels, levels[1:], strict=False)):
+            raise KeyProblem(name, "thresholds must be increasing", levels)
+    return value
+
+
+class Ensemble(Strict):
+    """Members (whole runs, the base scenario with drawn inputs, same l0) drawn with
+    ``numpy.random.default_rng(seed)``; ``exceedance``: thresholds per field (ppr in
+    kPa, pft and deposit in m, pfv in m/s) whose P(field > threshold) rasters are
+    written after the members ran (docs/ensemble.md)."""
+
+    members: Annotated[Int, Field(ge=2, le=MAX_MEMBERS)]
+    seed: Annotated[Int, Field(ge=0)]
+    inputs: Annotated[list[EnsembleInput], Field(min_length=1)]
+    exceedance: Annotated[
+        dict[Literal["ppr", "pft", "pfv", "deposit"], list[NonNegative]],
+        AfterValidator(_exceedance),
+    ] = {"ppr": [1.0, 30.0], "pft": [0.5, 1.0], "pfv": [5.0]}
+
+    @model_validator(mode="after")
+    def _distinct(self) -> Ensemble:
+        seen: dict[str, int] = {}
+        for i, v in enumerate(self.inputs):
+            if v.key in seen:
+                raise KeyProblem(
+                    f"inputs.{i}.key", f"is also the key of inputs.{seen[v.key]}", v.key
+                )
+            seen[v.key] = i
+        return self
+
+
+def _alone(value: Ensemble | None, info) -> Ensemble | None:
+    """An ensemble's members are its variants: [[variants]] cannot go with it."""
+    if value is not None and info.data.get("variants"):
+        raise ValueError(
+            "a scenario cannot have both [[variants]] and [ensemble] (the members are "
+            "the variants m000, m001, …): remove one of them"
+        )
+    return value
+
+
 class Numerics(Strict):
     """Discretisation and solver settings. Radii are multiples of the spacing l0."""
 
@@ -760,6 +866,9 @@ class Scenario(Strict):
     variants: list[Variant] = Field(
         default=[],
         description="designs run as separate results directories plus one comparison",
+    )
+    ensemble: Annotated[Ensemble | None, AfterValidator(_alone)] = Field(
+        default=None, description="members drawn over uncertain inputs (docs/ensemble.md)"
     )
     numerics: Numerics
     output: Output = Output()
