@@ -46,6 +46,13 @@ from nadare.state import Kind
 log = logging.getLogger("nadare")
 
 
+def thickness_kernel(s: Scenario) -> float:
+    """Radius (m) of the kernel that spreads particle volume over the raster cells:
+    ``output.thickness_kernel_m``, default 2 l0 (docs/gis.md)."""
+    given = s.output.thickness_kernel_m
+    return 2.0 * s.numerics.spacing_m if given is None else given
+
+
 def build_diagnostics(s: Scenario, terrain: TerrainGeometry | None) -> dict[str, Diagnostic]:
     """The scheduled diagnostics of a run, by name, in the order they measure: for a
     terrain run the peak fields, gate crossings, structure forces, the gates'
@@ -68,6 +75,7 @@ def build_diagnostics(s: Scenario, terrain: TerrainGeometry | None) -> dict[str,
             dim,
             terrain.fluid.shape[0] + cover.astype(np.int64),
             terrain.static[cover],
+            kernel_m=thickness_kernel(s),
         )
     ]
     if terrain.gates:

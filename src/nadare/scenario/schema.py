@@ -793,8 +793,14 @@ class Output(Strict):
     front_min_fluid_neighbors: Annotated[Int, Field(ge=0)] = 3
     raster_cell_m: Positive | None = Field(
         default=None,
-        description="grid of the peak-field rasters for analytic terrain; "
-        "default 2 l0 (DEM runs use the DEM's grid)",
+        description="cell of the peak-field rasters (m); default: the DEM's grid for a "
+        "DEM run (from its north-west corner when set), 2 l0 for analytic terrain",
+    )
+    thickness_kernel_m: NonNegative | None = Field(
+        default=None,
+        description="radius of the tent kernel that spreads each particle's volume over "
+        "the raster cells for pft, deposit and erosion (m); default 2 l0 (no spreading "
+        "where the cells are 2 l0 or larger); 0: the cell each particle is in",
     )
     extent_times_s: list[NonNegative] = []
     path_m: list[list[float]] | None = Field(
