@@ -306,3 +306,42 @@ def test_replacing_terrain_walls_keeps_vector_fields():
     np.testing.assert_array_equal(
         p.predicted_velocity, [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [0, 0, 0], [0, 0, 0]]
     )
+
+
+def _nearest(plan: np.ndarray, surface) -> np.ndarray:
+    """Distance (m) from each column (on the surface) to its nearest other column."""
+    pts = np.c_[plan, surface.height(plan[:, 0], plan[:, 1])]
+    return cKDTree(pts).query(pts, k=2)[0][:, 1]
+
+
+def test_the_surface_lattice_stays_regular_far_from_its_corner():
+    """On a warped slope (h_xy ≠ 0) arc lengths measured from one corner shear the
+    lattice with the distance from it: 500 m away one origin squeezed the columns to
+    0.2–0.4 l0 in one direction or opened holes of 2–3 l0 in the other (avaKot: 26 % of
+    the release's columns had a neighbour closer than 0.7 l0). Blocks of BLOCK_M with their own origins keep every column ≥ 0.4 l0 from
+    the next (the seams between blocks) and all but ~1 % ≥ 0.7 l0; on a plane the
+    lattice stays one block (the same particles as before)."""
+    from nadare.geometry.terrain import GridSurface
+    from nadare.geometry.terrain_walls import BLOCK_M
+
+    x = np.arange(0.0, 601.0, 5.0)
+    xx, yy = np.meshgrid(x, x)
+    warped = GridSurface(0.0, 0.0, 5.0, 5.0, 0.7 * xx + 0.3 * yy + 0.005 * (xx - 300) * (yy - 300))
+    l0 = 2.0
+    lat = SurfaceLattice(warped, l0, 3, 5.0)
+    assert lat.block == BLOCK_M
+    far = lat.columns(np.array([420.0, 420.0]), np.array([560.0, 560.0]))
+    d = _nearest(far, warped)
+    assert d.min() > 0.4 * l0 and (d < 0.7 * l0).mean() < 0.02, (d.min(), (d < 0.7 * l0).mean())
+    assert d.max() < 1.3 * l0
+    # the same box with one origin (what the lattice was): torn open
+    one = SurfaceLattice(warped, l0, 3, 5.0)
+    one.block = np.inf
+    d1 = _nearest(one.columns(np.array([420.0, 420.0]), np.array([560.0, 560.0])), warped)
+    assert d1.max() > 2.0 * l0  # holes of 2.7 l0 here (avaKot: squeezed to 0.2 l0)
+    # each column's place does not depend on the box asked for (tiles meet seamlessly)
+    part = lat.columns(np.array([480.0, 490.0]), np.array([520.0, 530.0]))
+    inside = np.all((far >= [480.0, 490.0]) & (far < [520.0, 530.0]), axis=1)
+    assert np.allclose(np.sort(part, axis=0), np.sort(far[inside], axis=0), atol=1e-9)
+    plane = GridSurface(0.0, 0.0, 5.0, 5.0, 0.7 * xx + 0.3 * yy)
+    assert SurfaceLattice(plane, l0, 3, 5.0).block == np.inf

@@ -21,6 +21,7 @@ particles themselves (checkpoints need no extra state).
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -31,6 +32,13 @@ from nadare.geometry.terrain import Surface, gradient
 from nadare.state import Kind, Particles
 
 log = logging.getLogger("nadare")
+
+#: Largest shear of one arc-length origin, max(|∂s₁/∂y|, |∂s₂/∂x|), before the lattice is
+#: made of blocks with their own origins, and the blocks' plan size (m): on avaKot one
+#: origin 800 m away left 26 % of the columns with a neighbour closer than 0.7 l0 (the
+#: closest at 0.2 l0); within 200 m of the origin the closest was 0.78 l0.
+MAX_SHEAR = 0.25
+BLOCK_M = 100.0
 
 #: Bit set in the id of every terrain wall particle.
 TERRAIN_ID_FLAG = np.int64(1) << np.int64(61)
@@ -108,6 +116,37 @@ class SurfaceLattice:
             )
         else:
             self.s2 = np.zeros_like(self.s1)
+        self.block = self._block_size()
+
+    def _block_size(self) -> float:
+        """Plan size (m) of the blocks that measure their arc lengths from their own
+        corner: infinite (one origin, the extent's corner) unless the tables' shear
+        max(|∂s₁/∂y|, |∂s₂/∂x|) exceeds :data:`MAX_SHEAR` somewhere, as on a real DEM far
+        from its corner, where one origin squeezes the lattice to 0.2 l0 in one direction
+        (docs/terrain.md); then :data:`BLOCK_M`."""
+        if self.dim == 2 or self.gx.size < 2 or self.gy.size < 2:
+            return math.inf
+        shear = max(
+            np.abs(np.diff(self.s1, axis=0) / np.diff(self.gy)[:, None]).max(initial=0.0),
+            np.abs(np.diff(self.s2, axis=1) / np.diff(self.gx)[None, :]).max(initial=0.0),
+        )
+        return BLOCK_M if shear > MAX_SHEAR else math.inf
+
+    def _blocks(self, lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float, float, float]]:
+        """(x0, x1, y0, y1) of the blocks that meet the plan box [lo, hi), in x then y."""
+        xmin, xmax, ymin, ymax = self.surface.extent()
+        if not math.isfinite(self.block):
+            return [(xmin, xmax, ymin, ymax)]
+        b = self.block
+        out = []
+        for bx in range(int(np.floor((lo[0] - xmin) / b)), int(np.floor((hi[0] - xmin) / b)) + 1):
+            for by in range(
+                int(np.floor((lo[1] - ymin) / b)), int(np.floor((hi[1] - ymin) / b)) + 1
+            ):
+                x0, y0 = xmin + bx * b, ymin + by * b
+                if x0 < xmax and y0 < ymax:
+                    out.append((x0, min(x0 + b, xmax), y0, min(y0 + b, ymax)))
+        return out
 
     # -- interpolation on the tabulated grid ---------------------------------------------
     def _interp(self, field, x, y):
@@ -127,9 +166,16 @@ class SurfaceLattice:
             + tx * ty * field[j1, i1]
         )
 
-    def arc(self, x, y=None) -> tuple[np.ndarray, np.ndarray]:
-        """(s₁, s₂) (m) at plan points."""
-        return self._interp(self.s1, x, y), self._interp(self.s2, x, y)
+    def arc(self, x, y=None, block=None) -> tuple[np.ndarray, np.ndarray]:
+        """(s₁, s₂) (m) at plan points, from the extent's corner or (``block`` =
+        (x0, x1, y0, y1)) from the block's: s₁ along x from x0, s₂ along y from y0."""
+        s1, s2 = self._interp(self.s1, x, y), self._interp(self.s2, x, y)
+        if block is None or not math.isfinite(self.block):
+            return s1, s2
+        x0, _, y0, _ = block
+        s1 = s1 - self._interp(self.s1, np.full_like(np.asarray(x, float), x0), y)
+        s2 = s2 - self._interp(self.s2, x, np.full_like(np.asarray(y, float), y0))
+        return s1, s2
 
     def normal(self, x, y=None) -> np.ndarray:
         """Unit upward surface normal (m, dim) from the tabulated gradient."""
@@ -140,7 +186,7 @@ class SurfaceLattice:
             return np.stack([-hx / norm, 1.0 / norm], axis=1)
         return np.stack([-hx / norm, -hy / norm, 1.0 / norm], axis=1)
 
-    def to_plan(self, s1, s2=None, every_step: bool = False) -> np.ndarray:
+    def to_plan(self, s1, s2=None, every_step: bool = False, block=None) -> np.ndarray:
         """Plan points (m, dim−1) whose arc-length coordinates are (s₁, s₂) (m); NaN
         outside.
 
@@ -156,11 +202,17 @@ class SurfaceLattice:
         s2 = np.asarray(s2, float)
         st = self.grid_step
         xmin, xmax, ymin, ymax = self.surface.extent()
-        x = np.clip(xmin + s1 * (self.gx[-1] - xmin) / max(self.s1[:, -1].mean(), st), xmin, xmax)
-        y = np.clip(ymin + s2 * (self.gy[-1] - ymin) / max(self.s2[-1, :].mean(), st), ymin, ymax)
+        scale_x = (self.gx[-1] - xmin) / max(self.s1[:, -1].mean(), st)
+        scale_y = (self.gy[-1] - ymin) / max(self.s2[-1, :].mean(), st)
+        if block is not None and math.isfinite(self.block):
+            xmin, xmax, ymin, ymax = block
+        else:
+            block = None
+        x = np.clip(xmin + s1 * scale_x, xmin, xmax)
+        y = np.clip(ymin + s2 * scale_y, ymin, ymax)
         eps = 0.25 * st
         for _ in range(30):
-            a1, a2 = self.arc(x, y)
+            a1, a2 = self.arc(x, y, block)
             r1, r2 = a1 - s1, a2 - s2
             if not every_step and (
                 max(np.abs(r1).max(initial=0), np.abs(r2).max(initial=0)) < 1e-9 * self.spacing
@@ -168,14 +220,14 @@ class SurfaceLattice:
                 break
             ex = np.where(x + eps > xmax, -eps, eps)
             ey = np.where(y + eps > ymax, -eps, eps)
-            b1, b2 = self.arc(x + ex, y)
-            c1, c2 = self.arc(x, y + ey)
+            b1, b2 = self.arc(x + ex, y, block)
+            c1, c2 = self.arc(x, y + ey, block)
             j11, j21 = (b1 - a1) / ex, (b2 - a2) / ex
             j12, j22 = (c1 - a1) / ey, (c2 - a2) / ey
             det = j11 * j22 - j12 * j21
             x = np.clip(x - (j22 * r1 - j12 * r2) / det, xmin, xmax)
             y = np.clip(y - (-j21 * r1 + j11 * r2) / det, ymin, ymax)
-        a1, a2 = self.arc(x, y)
+        a1, a2 = self.arc(x, y, block)
         bad = (np.abs(a1 - s1) > 1e-6 * self.spacing) | (np.abs(a2 - s2) > 1e-6 * self.spacing)
         x[bad] = np.nan
         y[bad] = np.nan
@@ -195,30 +247,45 @@ class SurfaceLattice:
         if self.dim == 2:
             a = self.arc(np.array([lo[0], hi[0]]))[0]
             i = np.arange(np.floor(a[0] / l0 - 0.5), np.ceil(a[1] / l0 - 0.5) + 1)
-            pts = self.to_plan((i + 0.5) * l0)
-        else:
-            t = np.linspace(0, 1, 33)
-            ex = np.concatenate(
-                [
-                    lo[0] + t * (hi[0] - lo[0]),
-                    np.full(33, hi[0]),
-                    lo[0] + t * (hi[0] - lo[0]),
-                    np.full(33, lo[0]),
-                ]
-            )
-            ey = np.concatenate(
-                [
-                    np.full(33, lo[1]),
-                    lo[1] + t * (hi[1] - lo[1]),
-                    np.full(33, hi[1]),
-                    lo[1] + t * (hi[1] - lo[1]),
-                ]
-            )
-            a1, a2 = self.arc(ex, ey)
-            i = np.arange(np.floor(a1.min() / l0 - 0.5) - 1, np.ceil(a1.max() / l0 - 0.5) + 2)
-            j = np.arange(np.floor(a2.min() / l0 - 0.5) - 1, np.ceil(a2.max() / l0 - 0.5) + 2)
-            ii, jj = np.meshgrid(i, j, indexing="ij")
-            pts = self.to_plan((ii.ravel() + 0.5) * l0, (jj.ravel() + 0.5) * l0, every_step)
+            return self._kept(self.to_plan((i + 0.5) * l0), lo, hi)
+        parts = []
+        for block in self._blocks(lo, hi):
+            blo = np.maximum(lo, [block[0], block[2]])
+            bhi = np.minimum(hi, [block[1], block[3]])
+            if np.any(bhi <= blo):
+                continue
+            parts.append(self._kept(self._block_columns(blo, bhi, block, every_step), blo, bhi))
+        return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+    def _block_columns(self, lo, hi, block, every_step: bool) -> np.ndarray:
+        """Candidate plan points of the lattice of ``block`` over the box [lo, hi)."""
+        l0 = self.spacing
+        t = np.linspace(0, 1, 33)
+        ex = np.concatenate(
+            [
+                lo[0] + t * (hi[0] - lo[0]),
+                np.full(33, hi[0]),
+                lo[0] + t * (hi[0] - lo[0]),
+                np.full(33, lo[0]),
+            ]
+        )
+        ey = np.concatenate(
+            [
+                np.full(33, lo[1]),
+                lo[1] + t * (hi[1] - lo[1]),
+                np.full(33, hi[1]),
+                lo[1] + t * (hi[1] - lo[1]),
+            ]
+        )
+        a1, a2 = self.arc(ex, ey, block)
+        i = np.arange(np.floor(a1.min() / l0 - 0.5) - 1, np.ceil(a1.max() / l0 - 0.5) + 2)
+        j = np.arange(np.floor(a2.min() / l0 - 0.5) - 1, np.ceil(a2.max() / l0 - 0.5) + 2)
+        ii, jj = np.meshgrid(i, j, indexing="ij")
+        return self.to_plan((ii.ravel() + 0.5) * l0, (jj.ravel() + 0.5) * l0, every_step, block)
+
+    def _kept(self, pts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """The points inside [lo, hi) (and on hi where hi is the extent's far edge)."""
+        xmin, xmax, ymin, ymax = self.surface.extent()
         ok = np.all(np.isfinite(pts), axis=1) & np.all(pts >= lo - 1e-12, axis=1)
         ok &= np.all(pts < hi - 1e-12, axis=1) | np.all(
             np.isclose(pts, hi) & (hi >= [xmax, ymax][: hi.size]), axis=1
