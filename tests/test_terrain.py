@@ -316,11 +316,11 @@ def _nearest(plan: np.ndarray, surface) -> np.ndarray:
 
 def test_the_surface_lattice_stays_regular_far_from_its_corner():
     """On a warped slope (h_xy ≠ 0) arc lengths measured from one corner shear the
-    lattice with the distance from it: 500 m away one origin squeezed the columns to
-    0.2–0.4 l0 in one direction or opened holes of 2–3 l0 in the other (avaKot: 26 % of
-    the release's columns had a neighbour closer than 0.7 l0). Blocks of BLOCK_M with their own origins keep every column ≥ 0.4 l0 from
-    the next (the seams between blocks) and all but ~1 % ≥ 0.7 l0; on a plane the
-    lattice stays one block (the same particles as before)."""
+    lattice with the distance from it: one origin squeezes the columns in one direction
+    and opens holes of 2–3 l0 in the other (avaKot: 26 % of the release's columns had a
+    neighbour closer than 0.7 l0, the closest 0.2 l0). Blocks of BLOCK_M with their own
+    origins keep every column ≥ 0.4 l0 from the next (the seams between blocks) and all
+    but ~1 % ≥ 0.7 l0; on a plane the lattice stays one block (the same particles)."""
     from nadare.geometry.terrain import GridSurface
     from nadare.geometry.terrain_walls import BLOCK_M
 
