@@ -297,3 +297,14 @@ def test_a_raster_cell_far_too_small_for_a_dem_is_refused_before_it_is_built(tmp
     root = avalanche_directory(tmp_path / "avaTiny", extras=False)
     with pytest.raises(ScenarioError, match="output rasters"):
         runner.check(load_scenario(root, ["output.raster_cell_m=1e-5"]))
+
+
+def test_validate_says_what_it_chose_for_a_directory(tmp_path):
+    root = avalanche_directory(tmp_path / "avaVal")
+    res = CliRunner().invoke(app, ["validate", str(root), "--set", "numerics.spacing_m=0.2"])
+    assert res.exit_code == 0, res.output
+    assert "AvaFrame avalanche directory" in res.stderr and "spacing l0 = 0.1 m" in res.stderr
+    assert "warning: Inputs/RES/forest.shp: ignored" in res.stderr
+    assert "then --set: numerics.spacing_m=0.2" in res.stderr
+    assert "avaVal: valid (3D, l0 = 0.2 m)" in res.stdout
+    assert "Δt at a peak speed of" in res.stdout

@@ -87,7 +87,7 @@ def run(
             if resume is not None:
                 path = resume_run(resume, threads=threads, quiet=quiet, force=force, stop=stop)
             else:
-                _announce_import(scenario)
+                _announce_import(scenario, set_)
                 s = load_scenario(scenario or DEFAULT_SCENARIO, set_ or [])
                 if s.ensemble is not None:  # the members run as variants m000, m001, …
                     from nadare.ensemble import ensemble_scenario
@@ -104,8 +104,9 @@ def run(
     _exit_for(path, stop)
 
 
-def _announce_import(scenario: str | None) -> None:
-    """For an avalanche directory: say (on stderr) what was chosen and what is not used."""
+def _announce_import(scenario: str | None, overrides: list[str] | None = None) -> None:
+    """For an avalanche directory: say (on stderr) what was chosen and what is not used
+    (and that the --set overrides apply on top)."""
     from nadare.io.avaframe import is_avalanche_directory
     from nadare.scenario.load import import_avalanche_directory
 
@@ -115,6 +116,8 @@ def _announce_import(scenario: str | None) -> None:
     typer.echo(f"{scenario}: AvaFrame avalanche directory", err=True)
     for line in imp.chosen:
         typer.echo(f"  {line}", err=True)
+    if overrides:
+        typer.echo(f"  then --set: {', '.join(overrides)}", err=True)
     for warning in imp.warnings:
         typer.secho(f"warning: {warning}", fg=typer.colors.YELLOW, err=True)
 
@@ -176,6 +179,7 @@ def validate(
     from nadare.scenario.load import load_scenario
 
     try:
+        _announce_import(scenario, set_)
         runs = check(load_scenario(scenario, set_ or []))
         estimates = [(name, s, estimate(s, geo)) for name, s, geo in runs]
     except ScenarioError as exc:
