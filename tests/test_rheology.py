@@ -165,6 +165,9 @@ dimension = 2
 rheology = "{rheology}"
 cohesion_pa = 100.0
 friction_angle_deg = 0.0
+# walls that hold the layer (the printed ν_wall; the snow default 0.0625 lets it slip
+# and reach γ̇0 by t = 0.03 s)
+wall_viscosity_m2_s = 625.0
 [domain]
 kind = "channel"
 size_m = [0.24, 0.4]
