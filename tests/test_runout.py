@@ -90,7 +90,7 @@ def test_adaptive_levels_are_round_increasing_and_inside_the_data(low, high):
     assert lv[-1] <= positive.max()
     assert lv[0] <= np.quantile(positive, 0.05)  # at least 95 % of the flow is drawn
     assert lv[0] >= np.quantile(positive, 0.05) / 2.5 - 1e-12
-    assert len(lv) <= 3 and all(_is_round(v) for v in lv), lv
+    assert len(lv) <= 4 and all(_is_round(v) for v in lv), lv
 
 
 def test_pressure_levels_keep_the_hazard_thresholds_inside_the_range():
@@ -149,3 +149,14 @@ def test_terrain_run_json_has_both_runouts_and_the_timeseries_figure(tmp_path):
     assert (out / "figures" / "map_ppr.png").stat().st_size > 1000
     text = (out / "report.md").read_text()
     assert "runout, front of the flow" in text and "AIMEC" in text
+
+
+def test_a_spike_does_not_put_the_whole_flow_in_one_class():
+    """avaKot after 3 s: pft about 0.5–1.5 m everywhere and one cell of 5.3 m; the
+    classes follow the bulk (not 0.1 / 0.2 / 5 m, where every cell fell in 0.2–5 m)."""
+    rng = np.random.default_rng(3)
+    pft = np.concatenate([rng.uniform(0.3, 1.6, 1500), [5.3]])
+    lv = nice_levels(pft)
+    inside = [(pft >= a) & (pft < b) for a, b in zip(lv, lv[1:], strict=False)]
+    assert max(c.mean() for c in inside) < 0.8, lv
+    assert lv[-1] <= 5.3

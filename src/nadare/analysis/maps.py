@@ -381,7 +381,7 @@ def _spread(candidates: list[float], n: int) -> list[float]:
 
 
 def nice_levels(
-    values, n: int = 3, thresholds: Sequence[float] = (), low_quantile: float = 0.05
+    values, n: int = 4, thresholds: Sequence[float] = (), low_quantile: float = 0.05
 ) -> list[float] | None:
     """Class limits for a map of ``values`` (any shape, NaN and cells ≤ 0 ignored), from the
     data: ``n`` round numbers between the ``low_quantile`` of the positive cells (``lo``)
@@ -390,7 +390,8 @@ def nice_levels(
 
     The first limit is the largest round number ≤ ``lo`` (so at least 1 − low_quantile of
     the flow's cells are drawn), the others are spread (on a log scale) over the round
-    numbers in (first, ``hi``]. Round numbers are 1, 2, 5 × 10^k when ``hi`` / first ≥ 10,
+    numbers in (first, the 1 − low_quantile quantile] (over (first, ``hi``] when there is
+    none), so that a spike does not leave the bulk of the flow in one class. Round numbers are 1, 2, 5 × 10^k when ``hi`` / first ≥ 10,
     else the ticks of a linear scale (steps 1, 2, 2.5, 5 × 10^k, matplotlib's MaxNLocator).
     The limits increase and never exceed ``hi``, so the top class always holds the peak.
     """
@@ -401,10 +402,13 @@ def nice_levels(
     if v.size == 0:
         return None
     lo, hi = float(np.quantile(v, low_quantile)), float(v.max())
+    # the classes follow the bulk: a spike (one cell of 5 m over a 1 m flow) must not
+    # leave the whole flow in one class
+    top = max(float(np.quantile(v, 1.0 - low_quantile)), lo)
     series = _one_two_five(lo / 10.0, hi)
     first = max([c for c in series if c <= lo], default=_tidy(lo))
     if hi / first >= 10.0:
-        rest = [c for c in series if first < c <= hi]
+        rest = [c for c in series if first < c <= top] or [c for c in series if first < c <= hi]
     else:
         ticks = MaxNLocator(nbins=n, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
         ticks = [_tidy(t) for t in ticks if t > 0]
