@@ -391,9 +391,10 @@ def nice_levels(
     The first limit is the largest round number ≤ ``lo`` (so at least 1 − low_quantile of
     the flow's cells are drawn), the others are spread (on a log scale) over the round
     numbers in (first, the 1 − low_quantile quantile] (over (first, ``hi``] when there is
-    none), so that a spike does not leave the bulk of the flow in one class. Round numbers are 1, 2, 5 × 10^k when ``hi`` / first ≥ 10,
-    else the ticks of a linear scale (steps 1, 2, 2.5, 5 × 10^k, matplotlib's MaxNLocator).
-    The limits increase and never exceed ``hi``, so the top class always holds the peak.
+    none), so that a spike does not leave the bulk of the flow in one class. Round
+    numbers are 1, 2, 5 × 10^k when ``hi`` / first ≥ 10, else the ticks of a linear scale
+    (steps 1, 2, 2.5, 5 × 10^k, matplotlib's MaxNLocator). The limits increase and never
+    exceed ``hi``, so the top class always holds the peak.
     """
     from matplotlib.ticker import MaxNLocator
 
