@@ -159,9 +159,9 @@ class RunOutputs:
             return None
         self._view = self._map_view()
         peak = self.diagnostics["peak_fields"]
-        self._fields = peak.final_fields(sim)  # for the maps' levels and the ppr runout
-        out = self._rasters(sim)
-        out.update(self._runout(peak.grid, self._fields["ppr"][0]))
+        fields = peak.final_fields(sim)
+        out = self._rasters(fields)
+        out.update(self._runout(peak.grid, fields["ppr"][0]))
         self._extent()
         if self.s.dimension == 3:
             out["path"] = self._path()
@@ -182,14 +182,14 @@ class RunOutputs:
     def _of_kind(self, kind: type) -> list:
         return [d for d in self.diagnostics.values() if isinstance(d, kind)]
 
-    def _rasters(self, sim) -> dict[str, Any]:
+    def _rasters(self, fields: dict[str, tuple[np.ndarray, str]]) -> dict[str, Any]:
         """rasters/<field>.tif (or .asc, as the DEM), the AvaFrame-style peakFiles/ and
-        the maps; name -> file, max, and "peak_files": the peakFiles/ paths."""
+        the maps of the final ``fields`` (name -> (data, label)); name -> file, max, and
+        "peak_files": the peakFiles/ paths."""
         peak = self.diagnostics["peak_fields"]
         out: dict[str, Any] = {}
         folder = self.results.file("rasters")
         folder.mkdir(exist_ok=True)
-        fields = peak.final_fields(sim)
         for name, (data, label) in fields.items():
             description, units = _quantity(label)
             path = write_raster(
@@ -208,7 +208,7 @@ class RunOutputs:
                 np.where(data > 0, data, np.nan),
                 f"{self.s.name}: {label}",
                 label,
-                levels=list(self._levels(name)),
+                levels=self._levels(name, data),
                 outlines=outlines,
             )
         return out
@@ -238,16 +238,14 @@ class RunOutputs:
                 written.append(path.relative_to(self.results.path).as_posix())
         return written
 
-    def _levels(self, name: str) -> list[float]:
+    def _levels(self, name: str, data: np.ndarray) -> list[float]:
         """The class limits of map_<name>: [output]'s levels when set, else from the
-        field's data (:func:`nadare.analysis.maps.map_levels`)."""
+        field's ``data`` (:func:`nadare.analysis.maps.map_levels`)."""
         o = self.s.output
         given = {"pfv": o.speed_levels_m_s, "ppr": o.pressure_levels_kpa}.get(
             name, o.thickness_levels_m
         )
-        fields = getattr(self, "_fields", None) or {}
-        data = fields[name][0] if name in fields else None
-        return map_levels(name, data if data is not None else np.zeros(0), given)
+        return map_levels(name, data, given)
 
     def _runout(self, grid, ppr: np.ndarray) -> dict[str, Any]:
         """run.json's runout keys: the front's (max of timeseries front_s, from the
