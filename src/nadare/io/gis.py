@@ -485,11 +485,19 @@ def _feature_name(f: Feature, i: int) -> str:
     return f"feature #{i} (counting from 0)" + (f" '{name}'" if name not in (None, "") else "")
 
 
-def _attribute(attrs: dict[str, Any], name: str):
+def attribute_value(attrs: dict[str, Any], name: str):
+    """A feature's attribute ``name`` (matched case-insensitively when not exact); None
+    where it is missing, blank or NaN (a shapefile's empty numeric field)."""
     if name in attrs:
-        return attrs[name]
-    low = name.lower()
-    return next((v for k, v in attrs.items() if k.lower() == low), None)
+        value = attrs[name]
+    else:
+        low = name.lower()
+        value = next((v for k, v in attrs.items() if k.lower() == low), None)
+    if isinstance(value, str):
+        value = value.strip() or None
+    if isinstance(value, float) and math.isnan(value):
+        value = None
+    return value
 
 
 def release_thickness(
@@ -512,9 +520,7 @@ def release_thickness(
         g = f.geometry
         if not isinstance(g, Polygon | MultiPolygon):
             raise GisError(f"{where}: is a {g.geom_type}, a release area must be a polygon")
-        value = _attribute(f.attributes, attribute)
-        if isinstance(value, str):
-            value = value.strip() or None
+        value = attribute_value(f.attributes, attribute)
         if value is not None:
             try:
                 value = float(value)

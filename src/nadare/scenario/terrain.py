@@ -35,6 +35,7 @@ from nadare.geometry.terrain_walls import SurfaceLattice, TerrainWalls
 from nadare.io.gis import (
     GisError,
     Raster,
+    attribute_value,
     inline_polygon,
     read_dem,
     read_features,
@@ -510,20 +511,6 @@ def _cover_input(s: Scenario, notes: list[str]) -> _CoverInput:
     return _CoverInput([(None, thickness, key)], None, "erodible")
 
 
-def _attribute_value(attributes: dict, name: str):
-    """A feature's attribute ``name`` (matched case-insensitively, as io.gis reads a
-    release's thickness); None where it is missing, blank or NaN."""
-    if name in attributes:
-        value = attributes[name]
-    else:
-        value = next((v for k, v in attributes.items() if k.lower() == name.lower()), None)
-    if isinstance(value, str):
-        value = value.strip() or None
-    if isinstance(value, float) and math.isnan(value):
-        value = None
-    return value
-
-
 def _cover_thickness(e, features: list, notes: list[str]) -> list[tuple[Polygon, float, str]]:
     """(polygon, thickness m, where it comes from) of each polygon of erodible.file:
     erodible.thickness_m where given (a note names the file's values it overrides), else
@@ -538,7 +525,7 @@ def _cover_thickness(e, features: list, notes: list[str]) -> list[tuple[Polygon,
                 f"{where}: feature #{i} (counting from 0) is {kind}; an erodible area "
                 "must be a polygon"
             )
-    missing = {i for i, f in enumerate(features) if _attribute_value(f.attributes, attr) is None}
+    missing = {i for i, f in enumerate(features) if attribute_value(f.attributes, attr) is None}
     try:
         pairs = release_thickness(
             features, key if key is not None else COVER_THICKNESS_M, attr, source=where
