@@ -266,7 +266,18 @@ def map_figure(
     alpha: float = 0.75,
     dpi: int = 130,
 ) -> Figure:
-    """The map of :func:`plot_map` as a matplotlib Figure (Agg canvas), not saved."""
+    """The map of ``field`` (dem.data's shape, row 0 = north, NaN = no value) over the DEM
+    hillshade, as a matplotlib Figure (Agg canvas), not saved (:func:`plot_map` saves it).
+
+    Axes are georeferenced (extent from the transform, equal aspect, "x (m)" / "y (m)") with
+    the CRS named in a corner. ``view`` = (xmin, ymin, xmax, ymax) in m (e.g. from
+    :func:`flow_view`): the axes show that box and the whole DEM is drawn as a small inset
+    with the box outlined; None: the axes show the whole DEM. ``levels`` = class
+    thresholds [l0, l1, ...]: discrete colours for [l0, l1), [l1, l2), ..., [ln, inf);
+    values below l0 are not drawn. Without levels the colour scale is continuous.
+    ``outlines`` (solid), ``lines`` (dashed) and ``points`` (markers) are geometries,
+    (geometry, colour) or (geometry, colour, label) items; labels go in the legend.
+    """
     xmin, ymin, xmax, ymax = dem.bounds
     extent = (xmin, xmax, ymin, ymax)
     dx, dy = dem.cell_size
@@ -301,51 +312,15 @@ def map_figure(
     return fig
 
 
-def plot_map(
-    path,
-    dem: Raster,
-    field: np.ndarray | None,
-    title: str,
-    label: str,
-    *,
-    view: Box | None = None,
-    cmap: str = "viridis",
-    levels: Sequence[float] | None = None,
-    outlines: Iterable = (),
-    lines: Iterable = (),
-    points: Iterable = (),
-    alpha: float = 0.75,
-    dpi: int = 130,
-) -> Path:
-    """Draw ``field`` (dem.data's shape, row 0 = north, NaN = no value) over the DEM hillshade.
-
-    Axes are georeferenced (extent from the transform, equal aspect, "x (m)" / "y (m)") with
-    the CRS named in a corner. ``view`` = (xmin, ymin, xmax, ymax) in m (e.g. from
-    :func:`flow_view`): the axes show that box and the whole DEM is drawn as a small inset
-    with the box outlined; None: the axes show the whole DEM. ``levels`` = class
-    thresholds [l0, l1, ...]: discrete colours for [l0, l1), [l1, l2), ..., [ln, inf);
-    values below l0 are not drawn. Without levels the colour scale is continuous.
-    ``outlines`` (solid), ``lines`` (dashed) and ``points`` (markers) are geometries,
-    (geometry, colour) or (geometry, colour, label) items; labels go in the legend.
-    Returns the written path (.png added when there is no suffix).
-    """
+def plot_map(path, dem: Raster, field: np.ndarray | None, title: str, label: str, **kw) -> Path:
+    """Draw ``field`` (dem.data's shape, row 0 = north, NaN = no value) over the DEM
+    hillshade into ``path`` (.png added when there is no suffix); the keywords (``view``,
+    ``cmap``, ``levels``, ``outlines``, ``lines``, ``points``, ``alpha``, ``dpi``) are
+    :func:`map_figure`'s. Returns the written path."""
     path = Path(path)
     if not path.suffix:
         path = path.with_suffix(".png")
-    fig = map_figure(
-        dem,
-        field,
-        title,
-        label,
-        view=view,
-        cmap=cmap,
-        levels=levels,
-        outlines=outlines,
-        lines=lines,
-        points=points,
-        alpha=alpha,
-        dpi=dpi,
-    )
+    fig = map_figure(dem, field, title, label, **kw)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
     return path
