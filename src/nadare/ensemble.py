@@ -27,7 +27,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from nadare.io.results import ResultsDirectory, read_run_status
-from nadare.scenario.load import ScenarioError, _format_error, apply_overrides
+from nadare.scenario.load import ScenarioError, apply_overrides, format_error
 from nadare.scenario.schema import Ensemble, EnsembleInput, Scenario, Variant
 from nadare.simulation.simulation import FINISHED
 
@@ -125,7 +125,7 @@ def check_keys(scenario: Scenario) -> None:
         try:
             Scenario.model_validate(data)
         except ValidationError as exc:
-            raise ScenarioError(_format_error(exc, where)) from None
+            raise ScenarioError(format_error(exc, where)) from None
 
 
 def draw_members(scenario: Scenario) -> list[Variant]:

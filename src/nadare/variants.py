@@ -319,7 +319,9 @@ def run_comparison(
     if ensemble is not None:
         from nadare.ensemble import ensemble_scenario, member_base
 
-        scenario = member_base(ensemble_scenario(scenario))
+        # the command line has drawn the members already (for its progress lines)
+        drawn = scenario if scenario.variants else ensemble_scenario(scenario)
+        scenario = member_base(drawn)
     variants = [(n, s) for n, s, _ in check(scenario)]
     if scenario.nest is not None:  # one parent run, shared by the variants that share it
         parent = _parent_runner(threads, True, stop)

@@ -180,7 +180,9 @@ def _show(value: Any, limit: int = 80) -> str:
 MAX_PROBLEMS = 5
 
 
-def _format_error(err: ValidationError, source: str) -> str:
+def format_error(err: ValidationError, source: str) -> str:
+    """A pydantic error as one :class:`ScenarioError` message: ``source``, then each
+    problem by its user key (unknown keys with a 'did you mean', at most MAX_PROBLEMS)."""
     lines = []
     for e in err.errors():
         loc = _clean_loc(tuple(e["loc"]))[0]
@@ -266,7 +268,7 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(_format_error(exc, source)) from None
+        raise ScenarioError(format_error(exc, source)) from None
     for key, value in input_files(scenario):
         if "\x00" in value:
             raise ScenarioError(f"{source}: '{key}': a file name cannot hold a NUL character")
@@ -376,5 +378,5 @@ def expand_variants(scenario: Scenario) -> list[tuple[str, Scenario]]:
         try:
             out.append((v.name, Scenario.model_validate(data)))
         except ValidationError as exc:
-            raise ScenarioError(_format_error(exc, f"variant '{v.name}'")) from None
+            raise ScenarioError(format_error(exc, f"variant '{v.name}'")) from None
     return out
