@@ -26,7 +26,8 @@ def _draw_view(ax, position, kind, value, spacing, axes, background, vmin, vmax,
     ``background`` kinds in grey, snow cover and deposit shaded, fluid coloured by value
     (drawn last, the highest on top). Returns the fluid scatter (for the colour bar)."""
     a, b = position[:, axes[0]], position[:, axes[1]]
-    size = _marker_size(max(np.ptp(a), np.ptp(b)), spacing)
+    span = max(np.ptp(a), np.ptp(b)) if a.size else spacing
+    size = _marker_size(span, spacing)
     plain = np.isin(kind, background)
     ax.scatter(a[plain], b[plain], s=size, c="0.6", marker="s", linewidths=0)
     for k, (colour, name) in SHADES.items():
@@ -72,7 +73,8 @@ def plot_particles(
     vmax = float(value[fluid].max()) if fluid.any() else 1.0
     walls = [Kind.WALL, Kind.DUMMY, Kind.STRUCTURE]
     if position.shape[1] == 3:
-        spans = np.ptp(position, axis=0)
+        # a run fed only by an inflow has no particle at all before the flow arrives
+        spans = np.ptp(position, axis=0) if len(position) else np.ones(3)
         ratios = [max(spans[2], 0.1 * spans[0]), max(spans[1], 0.1 * spans[0])]
         fig, (side, plan) = plt.subplots(
             2,
