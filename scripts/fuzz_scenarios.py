@@ -265,10 +265,17 @@ def _absolute(node: Any, base: Path) -> Any:
 
 
 def bases() -> dict[str, dict]:
-    """The built-in scenarios as dicts, input files absolute."""
+    """The built-in scenarios as dicts, input files absolute; not those that read an
+    AvaFrame directory from outside the repository (avakot-dam: every mutation would be
+    the same missing-directory error in a clone)."""
     from nadare.scenario.load import builtin_names, builtin_text
 
-    return {n: _absolute(tomllib.loads(builtin_text(n)), builtin_dir()) for n in builtin_names()}
+    docs = {n: tomllib.loads(builtin_text(n)) for n in builtin_names()}
+    return {
+        n: _absolute(d, builtin_dir())
+        for n, d in docs.items()
+        if "parent_avaframe" not in d.get("nest", {})
+    }
 
 
 #: Tank built-ins are cheap to validate: they are drawn twice as often as terrain ones.

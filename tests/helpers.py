@@ -55,3 +55,8 @@ def cheap_zoom_parent(spacing_m: float = 0.5, end_time_s: float = 2.2) -> str:
     parent_set = load_scenario("piles-42deg-zoom").nest.parent_set
     parent_set += [f"numerics.spacing_m={spacing_m}", f"numerics.end_time_s={end_time_s}"]
     return "nest.parent_set=" + tomli_w.dumps({"v": parent_set}).removeprefix("v = ").strip()
+
+
+#: Built-ins that read data a clone does not carry: avakot-dam reads AvaFrame's avaKot
+#: directory from ../shared (test_builtin_scenarios.py tests its error instead).
+EXTERNAL_DATA = ("avakot-dam",)

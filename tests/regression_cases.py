@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from helpers import EXTERNAL_DATA
 from nadare.runner import run
 from nadare.scenario.load import builtin_names, load_scenario
 from nadare.scenario.schema import Scenario
@@ -121,6 +122,8 @@ def builtin_case_names() -> list[str]:
     end to end."""
     names = []
     for name in builtin_names():
+        if name in EXTERNAL_DATA:
+            continue
         s = load_scenario(name)
         if s.nest is not None:
             continue

@@ -20,7 +20,7 @@ LAYERS = [
     {"io"},
     {"analysis"},
     {"scenario", "console"},
-    {"runner", "resume", "variants", "api", "nest", "ensemble"},
+    {"runner", "resume", "variants", "api", "nest", "nest_avaframe", "ensemble"},
     {"cli", "__main__"},
 ]
 LAYER = {name: k for k, names in enumerate(LAYERS) for name in names}

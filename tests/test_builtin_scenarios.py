@@ -26,6 +26,10 @@ RUN_IN_SUITE: dict[str, tuple[float | None, str]] = {
     "piles-42deg-zoom": (None, "here, test_the_zoom_runs_its_parent_then_its_designs: its "
                          "parent at l0 = 0.5 m to 2.2 s, then the three designs at 0.25 m "
                          "to 2.0 s, fed (the full study takes hours: docs/piles.md)"),
+    "avakot-dam": (None, "not in the suite: it reads AvaFrame's avaKot directory (../shared, "
+                   "not in a clone) and runs the real com1DFA (numpy < 2); "
+                   "test_com1dfa_parent.py runs the same coupling end to end on a small "
+                   "directory with a stand-in com1DFA, docs/avakot.md the real run"),
 }  # fmt: skip
 
 
@@ -81,3 +85,11 @@ def test_the_zoom_runs_its_parent_then_its_designs(tmp_path):
         assert info["status"] == "completed", (variant, info["reason"])
         assert info["terrain"]["inflows"]["feed"]["entered_volume_m3"] > 0
         assert info["particles"]["lost"] == 0
+
+
+def test_a_builtin_without_its_avalanche_directory_says_how_to_give_it(tmp_path, monkeypatch):
+    from nadare.scenario.load import ScenarioError, load_scenario
+
+    monkeypatch.chdir(tmp_path)  # no ../shared/terrain/avaKot from here
+    with pytest.raises(ScenarioError, match=r"--set nest.parent_avaframe=PATH"):
+        load_scenario("avakot-dam")

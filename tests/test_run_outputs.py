@@ -7,12 +7,12 @@ import tomllib
 
 import pytest
 
-from helpers import cheap_zoom_parent, run_json, table
+from helpers import EXTERNAL_DATA, cheap_zoom_parent, run_json, table
 from nadare import runner
 from nadare.scenario.load import builtin_names
 
 
-@pytest.mark.parametrize("name", builtin_names())
+@pytest.mark.parametrize("name", [n for n in builtin_names() if n not in EXTERNAL_DATA])
 def test_builtin_scenario_runs_two_steps(tmp_path, name):
     overrides = {
         "dambreak-3d": ["numerics.spacing_m=0.02"],

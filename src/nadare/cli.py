@@ -305,6 +305,10 @@ def _parent_of(s, out: Path) -> tuple[Path, float] | None:
         return None
     from nadare import nest
 
+    if s.nest.parent_avaframe is not None:  # com1DFA reports no progress nadare can read
+        from nadare import nest_avaframe
+
+        return nest_avaframe.parent_directory(s, out), 0.0
     parent = nest.parent_scenario(s)
     return nest.parent_directory(s, parent, out), parent.numerics.end_time_s
 

@@ -54,8 +54,12 @@ def prepare(s: Scenario, child_out: Path, run_parent: Callable[[Scenario, Path],
     finished run of it already."""
     if s.nest is None:
         return s
-    parent = parent_scenario(s)
     build_surface(s)  # the child's terrain and window are sound before the parent runs
+    if s.nest.parent_avaframe is not None:
+        from nadare import nest_avaframe
+
+        return _fed(s, nest_avaframe.prepare(s, child_out))
+    parent = parent_scenario(s)
     where = parent_directory(s, parent, child_out)
     info = read_run_json(where)
     same = info.get("scenario_sha256") == scenario_hash(resolve(parent))
@@ -67,6 +71,12 @@ def prepare(s: Scenario, child_out: Path, run_parent: Callable[[Scenario, Path],
         status = read_run_json(where).get("status")
         if status not in FINISHED:
             raise ScenarioError(f"nest: the parent run in {where} ended {status}; see its run.log")
+    return _fed(s, where)
+
+
+def _fed(s: Scenario, where: Path) -> Scenario:
+    """The child with its nested inflow reading hydrographs/<gate>.csv of the parent's
+    results directory ``where``."""
     hydrograph = where / "hydrographs" / f"{s.nest.gate}.csv"
     if not hydrograph.is_file():
         raise ScenarioError(f"nest: the parent run wrote no {hydrograph}")

@@ -265,6 +265,7 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
             f"scenario named {name_or_path!r}{hint}; built-in: {', '.join(builtin_names())}"
         )
     data = apply_overrides(data, overrides or [], source)
+    data = with_avaframe_parent(data, base, source, from_builtin=source.startswith("built-in"))
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
@@ -285,6 +286,53 @@ def _parse(text: str, source: str) -> dict:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
     except RecursionError:
         raise ScenarioError(f"{source}: not valid TOML: nested too deeply") from None
+
+
+#: What a child of an AvaFrame parent takes from the avalanche directory's import.
+INHERITED_FROM_AVADIR = ("dimension", "material", "domain", "structures")
+
+
+def with_avaframe_parent(data: dict, base: Path, source: str, from_builtin: bool) -> dict:
+    """A scenario with ``nest.parent_avaframe`` takes the avalanche directory's terrain,
+    dams, material and path (docs/avakot.md), under the keys it gives itself (tables
+    merged key by key). A relative directory is relative to the scenario file, or to the
+    current directory for a built-in scenario. Other scenarios are returned as they are."""
+    nest = data.get("nest")
+    if not isinstance(nest, dict) or not isinstance(nest.get("parent_avaframe"), str):
+        return data
+    path = Path(nest["parent_avaframe"])
+    if not path.is_absolute():
+        path = (Path.cwd() if from_builtin else base) / path
+    path = path.resolve()
+    if not is_avalanche_directory(path):
+        hint = (
+            "; a built-in scenario reads it relative to the current directory: run from "
+            "the folder that holds it, or give it with --set nest.parent_avaframe=PATH"
+            if from_builtin
+            else ""
+        )
+        raise ScenarioError(
+            f"{source}: nest.parent_avaframe: {path} is not an AvaFrame avalanche "
+            f"directory (a folder with Inputs/){hint}"
+        )
+    imported = import_avalanche_directory(path).data
+    inherited = {k: imported[k] for k in INHERITED_FROM_AVADIR if k in imported}
+    if "path_file" in imported.get("output", {}):
+        inherited["output"] = {"path_file": imported["output"]["path_file"]}
+    merged = _merge(inherited, data)
+    merged["nest"]["parent_avaframe"] = str(path)
+    return merged
+
+
+def _merge(under: dict, over: dict) -> dict:
+    """``over`` on top of ``under``: tables merged key by key, other values replaced."""
+    out = dict(under)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def import_avalanche_directory(path: str | Path):

@@ -82,3 +82,46 @@ def _window_of(terrain: TerrainGeometry) -> Window | None:
     while surface is not None and not isinstance(surface, Window):
         surface = getattr(surface, "base", None)
     return surface
+
+
+def draw_parent_child_map(
+    out: Path, s: Scenario, terrain: TerrainGeometry, grid: Raster, ppr: np.ndarray
+) -> Path:
+    """figures/map_ppr_nest.png: peak pressure (kPa) on one map, the parent's outside
+    this run's window and this run's inside it (its ``ppr`` on ``grid``, sampled at the
+    parent's cell centres), with the window, the structures and the inflow lines."""
+    parent_dir = Path(s.nest.parent_out)
+    files = sorted((parent_dir / "rasters").glob("ppr.*"))
+    if not files:
+        raise OSError(f"{parent_dir}: no rasters/ppr.*")
+    with rasterio.open(files[0]) as ds:
+        field = ds.read(1).astype(float)
+        base = Raster(np.zeros_like(field), ds.transform, ds.crs, ds.driver)
+    field = np.where(field > 0, field, np.nan)
+    gx, gy = np.meshgrid(base.x_centers, base.y_centers)
+    mine = Raster(np.where(ppr > 0, ppr, 0.0), grid.transform, grid.crs, grid.driver)
+    inside = np.zeros(gx.shape, bool)
+    window = _window_of(terrain)
+    x0, x1, y0, y1 = terrain.surface.extent() if window is not None else (0, 0, 0, 0)
+    if window is not None:
+        inside = (gx >= x0) & (gx <= x1) & (gy >= y0) & (gy <= y1)
+    child = mine.value_at(gx[inside], gy[inside])
+    field[inside] = np.where(child > 0, child, np.nan)
+    whole = terrain.surface
+    while hasattr(whole, "base"):
+        whole = whole.base
+    base.data = np.asarray(whole.height(gx.ravel(), gy.ravel()), float).reshape(gx.shape)
+    outlines = [(g, "black") for g in terrain.structure_outlines]
+    if window is not None:
+        outlines.append((box(x0, y0, x1, y1), "red", "this run's window (nadare inside)"))
+    lines = [(LineString(f.gate.line), "red", f"inflow '{f.name}'") for f in terrain.inflows]
+    return plot_map(
+        out,
+        base,
+        field,
+        f"{s.name}: peak pressure, com1DFA outside the window, nadare inside",
+        "ppr (kPa)",
+        levels=map_levels("ppr", field, s.output.pressure_levels_kpa),
+        outlines=outlines,
+        lines=lines,
+    )

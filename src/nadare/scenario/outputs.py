@@ -177,6 +177,8 @@ class RunOutputs:
             out["inflows"] = {f.name: f.summary() for f in self.terrain.inflows}
         for table in self.tables:
             table.finish(sim)
+        if self.s.nest is not None and self.s.nest.parent_avaframe and self.s.nest.parent_out:
+            out["com1dfa"] = self._com1dfa(peak.grid, fields["ppr"][0])
         return out
 
     def _of_kind(self, kind: type) -> list:
@@ -299,6 +301,37 @@ class RunOutputs:
             draw_nest_map(self.results.file("figures/map_nest.png"), self.s, self.terrain)
         except Exception as exc:  # noqa: BLE001 — a map must never lose the run's results
             log.warning("map nest not drawn: %s", exc)
+
+    def _com1dfa(self, grid, ppr: np.ndarray) -> dict[str, Any]:
+        """This run beside its com1DFA parent (analysis/com1dfa_compare.py): the volumes
+        through the gates in both, figures/com1dfa_gates.png and figures/map_ppr_nest.png
+        (both peak pressures on one map)."""
+        from nadare.analysis.com1dfa_compare import compare
+        from nadare.scenario.nest_map import draw_parent_child_map
+
+        try:
+            if self.s.output.figures:
+                self.results.file("figures/com1dfa_gates.png")
+            s = self.s
+            offset = next((f.time_offset_s for f in s.inflows if f.name == s.nest.inflow), 0.0)
+            gates = {g.name: g.line_m for g in s.gates if g.line_m is not None}
+            out = compare(
+                self.results.path,
+                Path(s.nest.parent_out),
+                Path(s.domain.surface.path),
+                gates,
+                offset,
+                s.name,
+                s.output.figures,
+            )
+            if self.s.output.figures:
+                path = self.results.file("figures/map_ppr_nest.png")
+                draw_parent_child_map(path, self.s, self.terrain, grid, ppr)
+                out["map"] = "figures/map_ppr_nest.png"
+            return out
+        except Exception as exc:  # noqa: BLE001 — a comparison must never lose the results
+            log.warning("com1DFA comparison not made: %s", exc)
+            return {"error": str(exc)}
 
     def _map_view(self) -> Box | None:
         """The box the maps show (None: the whole DEM), see :func:`map_view`; a view

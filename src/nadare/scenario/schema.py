@@ -504,15 +504,25 @@ class Nest(Strict):
     drives this scenario's inflow ``inflow``. parent_out: the parent's results directory
     (default: beside this run's, named PARENT-<hash>). window_m: the plan box this run's
     terrain is cut to, [xmin, ymin, xmax, ymax] (3D) or [xmin, xmax] (2D), in m (default:
-    the parent's whole terrain)."""
+    the parent's whole terrain).
+
+    parent_avaframe: an AvaFrame avalanche directory whose com1DFA run is the parent
+    (docs/avakot.md): this run takes the directory's terrain, dams, material and path
+    (keys given here replace them), com1DFA's flow through the inflow's line is measured
+    in parent_segments segments every parent_interval_s (s), and parent_set holds
+    com1DFA settings, "SECTION.key=value" (or "key=value" for [GENERAL]); ``gate`` names
+    the parent's hydrograph file."""
 
     parent_file: Annotated[str, Field(min_length=1)] | None = None
     parent_builtin: SafeName | None = None
+    parent_avaframe: Annotated[str, Field(min_length=1)] | None = None
     parent_set: list[str] = []
     gate: str
     inflow: str
     parent_out: Annotated[str, Field(min_length=1)] | None = None
     window_m: list[float] | None = None
+    parent_interval_s: Annotated[float, Field(gt=0, le=60)] = 1.0
+    parent_segments: Annotated[Int, Field(ge=1, le=200)] = 8
 
     @field_validator("window_m")
     @classmethod
@@ -529,9 +539,12 @@ class Nest(Strict):
 
     @model_validator(mode="after")
     def _one_parent(self) -> Nest:
-        if (self.parent_file is None) == (self.parent_builtin is None):
+        given = [self.parent_file, self.parent_builtin, self.parent_avaframe]
+        if sum(g is not None for g in given) != 1:
             raise KeyProblem(
-                "parent_file", "give either parent_file or parent_builtin", show_value=False
+                "parent_file",
+                "give one of parent_file, parent_builtin or parent_avaframe",
+                show_value=False,
             )
         return self
 
