@@ -76,6 +76,12 @@ def run(l0: float, out: Path, repeats: bool, workers: int, only: list[str] | Non
     return subprocess.call(cmd)
 
 
+def _trapezoid(y: np.ndarray, x: np.ndarray) -> float:
+    """∫y dx by the trapezoid rule (np.trapezoid is numpy 2 only)."""
+    y, x = np.asarray(y, float), np.asarray(x, float)
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x)))
+
+
 def _table(path: Path) -> dict[str, np.ndarray]:
     data = np.genfromtxt(path, delimiter=",", names=True, deletechars="")
     return {k: np.atleast_1d(data[k]) for k in data.dtype.names}
@@ -119,7 +125,7 @@ def measure(run_dir: Path) -> dict:
     forces = _table(run_dir / "structures.csv")
     upto = forces["t"] <= IMPULSE_UNTIL_S + 1e-9
     impulse = (
-        float(np.trapezoid(forces["piles_force"][upto], forces["t"][upto])) / 1000.0
+        float(_trapezoid(forces["piles_force"][upto], forces["t"][upto])) / 1000.0
         if "piles_force" in forces
         else 0.0
     )

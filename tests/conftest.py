@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +16,43 @@ from nadare.operators.kernel import reference_values
 from nadare.operators.neighbors import build_neighbor_list
 
 VALIDATION_DATA = Path(__file__).resolve().parent / "data" / "validation"
+
+#: AvaFrame's own environment for the com1DFA coupling tests (made once, then reused).
+AVAFRAME_VENV = (
+    Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "nadare" / "avaframe-2.1"
+)
+
+
+def _has_avaframe(python: Path) -> bool:
+    try:
+        done = subprocess.run([str(python), "-c", "import avaframe.com1DFA.com1DFA"], timeout=120)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return done.returncode == 0
+
+
+@pytest.fixture(scope="session")
+def avaframe_python() -> str:
+    """A Python that has AvaFrame (com1DFA) for the coupling tests of issue 18:
+    $NADARE_AVAFRAME_PYTHON, this Python when it has avaframe, else a virtual environment
+    made once under ~/.cache/nadare with ``pip install avaframe==2.1``. AvaFrame 2.1 pins
+    numpy < 2, so it is not installed into the suite's own environment: numpy 1.26 changes
+    the viscoplastic runs at round-off level (4e-15 m after one step), which the
+    regression data and the nesting consistency test would see (docs/avakot.md)."""
+    chosen = os.environ.get("NADARE_AVAFRAME_PYTHON")
+    if chosen:
+        return chosen
+    if importlib.util.find_spec("avaframe") is not None:
+        return sys.executable
+    python = AVAFRAME_VENV / "bin" / "python"
+    if not _has_avaframe(python):
+        subprocess.run([sys.executable, "-m", "venv", "--clear", str(AVAFRAME_VENV)], check=True)
+        subprocess.run(
+            [str(python), "-m", "pip", "install", "--quiet", "avaframe==2.1"],
+            check=True,
+            timeout=1200,
+        )
+    return str(python)
 
 
 @pytest.fixture

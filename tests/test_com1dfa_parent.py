@@ -249,7 +249,7 @@ def test_a_failing_com1dfa_says_where_to_look_and_is_run_again(tmp_path, stand_i
     avadir = avalanche_directory(tmp_path / "ava")
     s = load_scenario(child_file(tmp_path, avadir))
     monkeypatch.setenv("FAKE_COM1DFA_FAIL", "1")
-    with pytest.raises(ScenarioError, match=r"com1DFA failed .*com1DFA\.log.*told to fail"):
+    with pytest.raises(ScenarioError, match=r"com1DFA failed .*com1DFA_output\.txt.*told to fail"):
         nest.prepare(s, tmp_path / "out" / "child", run_parent=None)
     where = nest_avaframe.parent_directory(s, tmp_path / "out" / "child")
     assert read_run_json(where)["status"] == "failed"
@@ -290,3 +290,28 @@ def test_the_child_runs_beside_its_parent(tmp_path, stand_in):
     assert json.loads((out / "manifest.json").read_text())["files"].count(
         "figures/map_ppr_nest.png"
     )
+
+
+def test_the_real_com1dfa_feeds_a_child_on_a_small_directory(
+    tmp_path, monkeypatch, avaframe_python
+):
+    """AvaFrame's com1DFA itself (in its own environment, conftest.py avaframe_python) on
+    the small directory: it runs through its Python API, its flow reaches the feed line,
+    and the hydrograph's volume is the one its fields pass (no stand-in here)."""
+    monkeypatch.setenv(nest_avaframe.AVAFRAME_PYTHON, avaframe_python)
+    avadir = avalanche_directory(tmp_path / "ava", extras=False)
+    s = load_scenario(child_file(tmp_path, avadir))
+    child = nest.prepare(s, tmp_path / "results" / "child", run_parent=None)
+    where = Path(child.nest.parent_out)
+    info = read_run_json(where)
+    assert info["status"] == "completed", info
+    assert info["avaframe_version"].startswith("2.")
+    assert info["config"]["GENERAL"]["simTypeList"] == "ent"  # ENT is there, RES is empty
+    with open(child.inflows[0].hydrograph_file) as f:
+        rows = list(csv.DictReader(f))
+    times = sorted({float(r["t_s"]) for r in rows})
+    assert times[0] == 0.0 and np.allclose(np.diff(times)[:-1], 1.0)  # tSteps = 0:1
+    # the release (6.4 m³, 4 m × 4 m, 0.4 m) plus what it entrains passes the line
+    volume = info["section_volume_m3"]
+    assert 3.0 < volume < 6.4 + 0.3 * 8 * 16, volume
+    assert max(float(r["flux_m3_s"]) for r in rows) > 0

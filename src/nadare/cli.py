@@ -198,6 +198,10 @@ def validate(
         if glued:
             typer.secho(f"  warning: {glued}", fg=typer.colors.YELLOW, err=True)
         typer.echo(f"  memory: ~{e['memory_bytes'] / 2**20:.0f} MiB")
+        if s.nest is not None and s.nest.parent_avaframe is not None:
+            from nadare.nest_avaframe import describe_parent
+
+            typer.echo(f"  parent: {describe_parent(s)}")
         typer.echo(
             f"  steps: ~{e['steps']} (Δt at a peak speed of {e['peak_speed_m_s']:.3g} m/s), "
             f"run time: ~{e['run_time_s']:.0f} s on 2 cores "

@@ -80,6 +80,15 @@ def avaframe_python() -> str:
     )
 
 
+def describe_parent(s: Scenario) -> str:
+    """One line for ``nadare validate``: the com1DFA parent and whether it can run."""
+    where = f"com1DFA on {s.nest.parent_avaframe}, the flow through '{s.nest.inflow}'"
+    try:
+        return f"{where} (AvaFrame's Python: {avaframe_python()})"
+    except ScenarioError as exc:
+        return f"{where}; cannot run here: {exc}"
+
+
 def com1dfa_config(s: Scenario) -> dict[str, dict[str, str]]:
     """com1DFA's configuration overrides for the parent: the results and times the
     coupling needs, the simulation type from the inputs present (entrainment and
@@ -233,7 +242,8 @@ def _copy_inputs(avadir: Path, where: Path) -> None:
 
 def _run_com1dfa(where: Path, config: dict, python: str) -> dict:
     """com1DFA through io/com1dfa_runner.py in ``python``; its output goes to
-    ``where``/com1DFA.log. The runner's answer (simulations, AvaFrame's version)."""
+    ``where``/com1DFA_output.txt (not *.log: com1DFA's cleaning deletes those). The
+    runner's answer (simulations, AvaFrame's version)."""
     request = where / "com1DFA_request.json"
     answer = where / "com1DFA_answer.json"
     request.write_text(
@@ -242,7 +252,7 @@ def _run_com1dfa(where: Path, config: dict, python: str) -> dict:
             indent=1,
         )
     )
-    logfile = where / "com1DFA.log"
+    logfile = where / "com1DFA_output.txt"
     with open(logfile, "w") as out:
         try:
             done = subprocess.run(

@@ -72,7 +72,8 @@ class InflowDrive:
         if self.time.size == 1:
             return float(self.flux[0].sum() * (t1 - t0))
         ts = np.linspace(t0, t1, 2001)
-        return float(np.trapezoid([self.at(t)[1].sum() for t in ts], ts))
+        q = np.array([self.at(t)[1].sum() for t in ts])
+        return float(np.sum(0.5 * (q[1:] + q[:-1]) * np.diff(ts)))  # trapezoid (numpy 1 too)
 
 
 @dataclass

@@ -29,8 +29,8 @@ def run(request: dict) -> dict:
     avalanche_dir = str(request["avalanche_dir"])
     main = cfgUtils.getGeneralConfig()
     main["MAIN"]["avalancheDir"] = avalanche_dir
+    initialize.cleanSingleAvaDir(avalanche_dir, deleteOutput=True)  # also deletes *.log
     logUtils.initiateLogger(avalanche_dir, "nadare_com1DFA")
-    initialize.cleanSingleAvaDir(avalanche_dir, deleteOutput=True)
     config = cfgUtils.getModuleConfig(com1DFA, avalanche_dir, toPrint=False)
     for section, values in request.get("config", {}).items():
         if not config.has_section(section):
