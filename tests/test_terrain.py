@@ -172,6 +172,25 @@ def test_particles_inside_the_bed_are_put_back_on_it(dim):
     np.testing.assert_array_equal(p.velocity[1:], before[1][1:])
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_leak_is_measured_along_the_bed_s_normal(dim):
+    """On a 60° face (a dam's), a particle 1.5 l0 vertically below the surface is only
+    0.75 l0 into the wall along the normal: not a leak. At 2.5 l0 vertically (1.25 l0
+    along the normal) it is, and the message names it."""
+    l0 = 0.1
+    face = InclinedPlane(60.0, 10.0, 4.0)
+    boundary = TerrainBoundary(SimpleNamespace(surface=face, periodic_width=0.0), leak_depth=l0)
+
+    def at(depth_vertical):
+        x, z = np.array([2.0]), face.height(np.array([2.0])) - depth_vertical
+        pos = np.stack([x, np.full(1, 1.0), z], axis=1) if dim == 3 else np.stack([x, z], axis=1)
+        return Particles.from_arrays(pos, np.array([Kind.FLUID]))
+
+    assert boundary.check(at(1.5 * l0)) is None
+    message = boundary.check(at(2.5 * l0))
+    assert message is not None and "leaked through the terrain" in message
+
+
 def test_terrain_walls_follow_the_flow_not_the_dem(tmp_path):
     """The same release on a DEM of 4× the area gets exactly the same particles: terrain
     walls exist only in tiles near the fluid."""

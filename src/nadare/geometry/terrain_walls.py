@@ -630,14 +630,24 @@ class TerrainBoundary:
         return changed or gone.size > 0
 
     def check(self, particles: Particles) -> str | None:
+        """A failure when a fluid particle lies more than leak_depth below the bed,
+        measured along the bed's normal (the wall layers are laid along it): on a dam's
+        60° face 1 m vertically below the surface is only 0.5 m into the wall."""
         fluid, h = self.bed_under_fluid(particles)
         pos = particles.position[fluid]
-        below = np.isfinite(h) & (pos[:, -1] < h - self.leak_depth)
-        if below.any():
-            i = int(np.flatnonzero(below)[0])
+        below = np.flatnonzero(np.isfinite(h) & (pos[:, -1] < h - self.leak_depth))
+        if below.size:
+            dim = pos.shape[1]
+            y = pos[below, 1] if dim == 3 else None
+            hx, hy = gradient(self.walls.surface, pos[below, 0], y, 0.25 * self.leak_depth)
+            depth = (h[below] - pos[below, -1]) / np.sqrt(1.0 + hx * hx + hy * hy)
+            below = below[depth > self.leak_depth]
+        if below.size:
+            i = int(below[0])
             return (
-                f"{int(below.sum())} fluid particles leaked through the terrain (more than "
-                f"{self.leak_depth:.3g} m below the bed; first: id {int(particles.id[fluid[i]])} "
-                f"at {np.round(pos[i], 3).tolist()} m, bed at {h[i]:.3f} m)"
+                f"{int(below.size)} fluid particles leaked through the terrain (more than "
+                f"{self.leak_depth:.3g} m below the bed along its normal; first: id "
+                f"{int(particles.id[fluid[i]])} at {np.round(pos[i], 3).tolist()} m, bed at "
+                f"{h[i]:.3f} m)"
             )
         return None
