@@ -554,8 +554,8 @@ class TerrainBoundary:
     than ``leak_depth``/2 below the bed (inside the first wall layer) are put back on the
     bed surface with their velocity into the bed removed, and counted in ``corrected``;
     then the walls are brought to the tiles the flow needs. ``check`` (after a step): a
-    fluid particle more than ``leak_depth`` (m) below the bed is a failure (the wall
-    leaked).
+    fluid particle more than ``leak_depth`` (m) below the bed along its normal is a
+    failure (the wall leaked).
 
     Why the correction: a lone spray particle on the free surface has p = 0 and meets
     the bed only through the collision model; on a thin sheet spreading over a fan one
