@@ -103,8 +103,11 @@ def _figure(results: Path, title: str, parent, child, forces) -> str:
         axes[1].legend(fontsize=8)
         axes[1].grid(alpha=0.3)
     t_end = float(child["t"][-1]) if child.get("t") else None
-    if t_end:
-        axes[-1].set_xlim(0.0, t_end)
+    if t_end:  # com1DFA's curves go on to its own end
+        for ax in axes:
+            ax.axvline(t_end, color="0.4", lw=0.8, ls=":")
+        axes[0].annotate("this run's end", (t_end, 0.0), fontsize=7, rotation=90, va="bottom")
+    axes[-1].set_xlim(left=0.0)
     axes[-1].set_xlabel("t (s, this run's clock)")
     fig.tight_layout()
     path = results / "figures" / "com1dfa_gates.png"
