@@ -73,12 +73,17 @@ def test_unstable_run_fails_and_keeps_its_output(tmp_path, setting, message):
     assert (tmp_path / "snapshots" / "particles_00000.vtu").exists()
 
 
-def test_cli_scenarios_and_validate():
+def test_cli_scenarios_and_validate(tmp_path):
+    # from a folder without ../shared: avakot-dam is listed without its avalanche directory
     res = subprocess.run(
-        [sys.executable, "-m", "nadare", "scenarios"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "nadare", "scenarios"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
     )
-    assert res.returncode == 0
-    for name in ("dambreak-2d", "dambreak-3d", "hydrostatic-2d"):
+    assert res.returncode == 0, res.stderr
+    for name in ("dambreak-2d", "dambreak-3d", "hydrostatic-2d", "avakot-dam"):
         assert name in res.stdout
     res = subprocess.run(
         [sys.executable, "-m", "nadare", "validate", "dambreak-3d"],

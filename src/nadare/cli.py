@@ -413,14 +413,17 @@ def _comparison_runs(directory: Path) -> dict[str, Path]:
 
 @app.command()
 def scenarios() -> None:
-    """List the built-in scenarios."""
-    from nadare.scenario.load import builtin_names, load_scenario
+    """List the built-in scenarios (read as they are written: avakot-dam's avalanche
+    directory need not be there to list it)."""
+    import tomllib
+
+    from nadare.scenario.load import builtin_names, builtin_text
 
     for name in builtin_names():
-        s = load_scenario(name)
-        first = s.description.split(". ")[0].strip().rstrip(".")
+        data = tomllib.loads(builtin_text(name))
+        first = str(data.get("description", "")).split(". ")[0].strip().rstrip(".")
         marker = " (default)" if name == DEFAULT_SCENARIO else ""
-        typer.echo(f"{name}{marker}: {s.dimension}D — {first}")
+        typer.echo(f"{name}{marker}: {data.get('dimension')}D — {first}")
 
 
 def main() -> None:  # pragma: no cover
