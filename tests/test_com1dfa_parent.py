@@ -233,6 +233,8 @@ def test_the_parent_runs_once_and_feeds_the_child(tmp_path, stand_in):
     assert info["section_volume_m3"] == pytest.approx(H * U * 18.0 * 3.0, rel=1e-6)
     for name in ("rasters/ppr.asc", "path.geojson", "figures/hydrograph_feed.png"):
         assert (where / name).is_file(), name
+    with rasterio.open(where / "rasters" / "ppr.asc") as ds:  # a .prj beside it
+        assert ds.crs is not None and ds.crs.to_epsg() == 32633
     assert stand_in.read_text().splitlines() == ["default"]
     # again: reused, not rerun; a com1DFA setting changes the parent: run again beside it
     nest.prepare(s, out, run_parent=None)
@@ -315,3 +317,6 @@ def test_the_real_com1dfa_feeds_a_child_on_a_small_directory(
     volume = info["section_volume_m3"]
     assert 3.0 < volume < 6.4 + 0.3 * 8 * 16, volume
     assert max(float(r["flux_m3_s"]) for r in rows) > 0
+    # com1DFA writes its peak rasters without a .prj; the parent's copies have one
+    with rasterio.open(where / "rasters" / "ppr.asc") as ds:
+        assert ds.crs is not None and ds.crs.to_epsg() == 32633

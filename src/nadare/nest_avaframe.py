@@ -278,7 +278,7 @@ def _write_outputs(s: Scenario, results: ResultsDirectory, simulation: str) -> f
     """The section's hydrograph, the peak rasters, the path and the hydrograph figure;
     returns the volume (m³) through the section."""
     from nadare.analysis.figures import plot_hydrograph
-    from nadare.io.gis import read_features, write_geojson
+    from nadare.io.gis import read_dem, read_features, write_geojson
     from nadare.simulation.diagnostics.hydrographs import HYDROGRAPH_COLUMNS
 
     where, peaks = results.path, _peaks(results.path)
@@ -292,6 +292,8 @@ def _write_outputs(s: Scenario, results: ResultsDirectory, simulation: str) -> f
         writer = csv.DictWriter(f, HYDROGRAPH_COLUMNS)
         writer.writeheader()
         writer.writerows(rows)
+    features, crs = read_features(s.output.path_file) if s.output.path_file else ([], None)
+    crs = read_dem(dem).crs or crs  # the DEM's, else the path's (as the child's terrain)
     (where / "rasters").mkdir(exist_ok=True)
     for result in ("pft", "pfv", "ppr"):
         source = peak_file(peaks, simulation, result)
@@ -299,11 +301,11 @@ def _write_outputs(s: Scenario, results: ResultsDirectory, simulation: str) -> f
         prj = source.with_suffix(".prj")
         if prj.is_file():
             shutil.copy2(prj, results.file(f"rasters/{result}.prj"))
-    if s.output.path_file:
-        features, crs = read_features(s.output.path_file)
-        lines = [(f.geometry, {}) for f in features if f.geometry.geom_type == "LineString"]
-        if lines:
-            write_geojson(results.file("path.geojson"), lines[:1], crs)
+        elif crs is not None and source.suffix == ".asc":  # com1DFA writes none
+            results.file(f"rasters/{result}.prj").write_text(crs.to_wkt())
+    lines = [(f.geometry, {}) for f in features if f.geometry.geom_type == "LineString"]
+    if lines:
+        write_geojson(results.file("path.geojson"), lines[:1], crs)
     figure = results.file(f"figures/hydrograph_{s.nest.gate}.png")
     figure.parent.mkdir(parents=True, exist_ok=True)
     plot_hydrograph(table, figure, f"com1DFA through '{s.nest.gate}' ({simulation})")
