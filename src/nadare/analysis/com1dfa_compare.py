@@ -3,7 +3,7 @@ the child's gates in both models, the force on the structures, and both peak pre
 on one map.
 
 The parent's volume through a gate is measured from com1DFA's time-step fields exactly
-as its flow through the child's inflow line is (io/com1dfa.py, section_hydrograph), on
+as its flow through the child's inflow line is (io/com1dfa.py, section_hydrographs), on
 the child's clock (parent time − the inflow's time_offset_s). For a gate along a dam's
 crest that is the volume over the crest: com1DFA's dam (its ``dam`` option, on by
 default when Inputs/DAM holds one) reflects the particles that reach the crest line, so
@@ -23,7 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from nadare.io.com1dfa import field_steps, line_volume, section_hydrograph  # noqa: E402
+from nadare.io.com1dfa import field_steps, line_volume, section_hydrographs  # noqa: E402
 from nadare.io.results import read_run_json  # noqa: E402
 from nadare.io.tables import read_table  # noqa: E402
 
@@ -38,9 +38,10 @@ def parent_gate_volumes(
     passed through the line since its first saved time); ``dem`` the terrain."""
     simulation = read_run_json(parent)["simulation"]
     steps = field_steps(parent / "Outputs" / "com1DFA" / "peakFiles", simulation)
+    lines = {name: (np.array(line), 1) for name, line in gates.items()}
     out = {}
-    for name, line in gates.items():
-        t, v = line_volume(section_hydrograph(steps, dem, np.array(line), 1))
+    for name, rows in section_hydrographs(steps, dem, lines).items():
+        t, v = line_volume(rows)
         out[name] = (t - offset, v)
     return out
 

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from nadare.geometry.grid import Raster
+from nadare.geometry.terrain import GridSurface, gradient
 from nadare.io.gis import read_dem
 
 #: com1DFA's time-step fields that a section hydrograph reads.
@@ -108,70 +109,110 @@ def section_points(
     return line[0] + np.outer(w, line[1] - line[0]), np.arange(n) // per, length / n
 
 
+@dataclass
+class _Section:
+    """A plan line's sample points and the bed under them (see section_hydrograph)."""
+
+    xy: np.ndarray  # (m, 2) sample points
+    segment: np.ndarray  # (m,) segment of each point
+    ds: float  # line length per point (m)
+    normal: np.ndarray  # (2,) downstream plan normal
+    cos: np.ndarray  # (m,) cos θ of the bed's slope
+    tangent: np.ndarray  # (m, 3) the bed's unit tangent normal to the line, downstream
+    bounds: np.ndarray  # (segments + 1,) segment ends along the line (m)
+
+    @classmethod
+    def of(cls, line: np.ndarray, segments: int, spacing: float, bed: GridSurface) -> _Section:
+        line = np.asarray(line, float)
+        d = line[1] - line[0]
+        normal = np.array([d[1], -d[0]]) / np.hypot(*d)
+        xy, seg, ds = section_points(line, segments, spacing)
+        gx, gy = (np.nan_to_num(g) for g in gradient(bed, xy[:, 0], xy[:, 1], 2 * spacing))
+        slope_along = gx * normal[0] + gy * normal[1]  # ∂z/∂n: the bed's slope across
+        norm = np.sqrt(1.0 + slope_along**2)
+        tangent = np.column_stack([normal[0] / norm, normal[1] / norm, slope_along / norm])
+        cos = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
+        bounds = np.linspace(0.0, float(np.hypot(*d)), segments + 1)
+        return cls(xy, seg, ds, normal, cos, tangent, bounds)
+
+    def flux(self, f: dict[str, np.ndarray]) -> np.ndarray:
+        """Flux (m³/s) per segment from the fields ``f`` sampled at the points:
+        Σ h_v (u · n) Δs, h_v = FT / cos θ."""
+        q = (
+            np.maximum(f["FT"], 0.0)
+            / self.cos
+            * (f["Vx"] * self.normal[0] + f["Vy"] * self.normal[1])
+        )
+        return np.bincount(self.segment, q * self.ds, minlength=self.bounds.size - 1)
+
+    def rows(
+        self, t: float, f: dict[str, np.ndarray], flux: np.ndarray, volume: np.ndarray
+    ) -> list[dict[str, float]]:
+        """The rows at time ``t`` (s) from the sampled fields ``f``, the segments' flux
+        (m³/s) and volume so far (m³)."""
+        k = self.bounds.size - 1
+        seg = self.segment
+        ft = np.maximum(f["FT"], 0.0)
+        ut = np.einsum("ij,ij->i", np.column_stack([f["Vx"], f["Vy"], f["Vz"]]), self.tangent)
+        weight = np.bincount(seg, ft, minlength=k)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            velocity = np.nan_to_num(np.bincount(seg, ft * ut, minlength=k) / weight)
+        depth_max = np.zeros(k)
+        np.maximum.at(depth_max, seg, ft)
+        wet = np.bincount(seg, (ft > 0).astype(float), minlength=k)
+        count = np.bincount(seg, minlength=k).astype(float)
+        return [
+            {
+                "t_s": t,
+                "segment": j,
+                "from_m": self.bounds[j],
+                "to_m": self.bounds[j + 1],
+                "flux_m3_s": float(flux[j]),
+                "volume_m3": float(volume[j]),
+                "mean_depth_m": float(weight[j] / count[j]),
+                "max_depth_m": float(depth_max[j]),
+                "velocity_m_s": float(velocity[j]),
+                "surface_velocity_m_s": float(velocity[j]),
+                "particles": int(wet[j]),
+            }
+            for j in range(k)
+        ]
+
+
+def section_hydrographs(
+    steps: list[FieldStep], dem_path: Path, lines: dict[str, tuple[np.ndarray, int]]
+) -> dict[str, list[dict[str, float]]]:
+    """Rows of nadare's hydrograph format (HYDROGRAPH_COLUMNS, one per saved time and
+    segment) of the flow through each plan line (name -> ([[x, y], [x, y]], segments);
+    downstream = the right of start → end, as for gates), from com1DFA's fields (module
+    docstring). Each saved time's fields are read once for all the lines."""
+    cell = min(_read(steps[0].files["FT"]).cell_size)
+    dem = read_dem(dem_path)
+    bed = GridSurface(*dem.grid())
+    sections = {n: _Section.of(line, k, 0.5 * cell, bed) for n, (line, k) in lines.items()}
+    out: dict[str, list] = {n: [] for n in lines}
+    volume = {n: np.zeros(sec.bounds.size - 1) for n, sec in sections.items()}
+    last = {n: np.zeros(sec.bounds.size - 1) for n, sec in sections.items()}  # flux
+    t_last = steps[0].time
+    for step in steps:
+        fields = {name: _read(path) for name, path in step.files.items()}
+        for name, sec in sections.items():
+            f = {
+                k: np.nan_to_num(r.value_at(sec.xy[:, 0], sec.xy[:, 1])) for k, r in fields.items()
+            }
+            flux = sec.flux(f)
+            volume[name] += 0.5 * (flux + last[name]) * (step.time - t_last)  # trapezoid
+            out[name] += sec.rows(step.time, f, flux, volume[name])
+            last[name] = flux
+        t_last = step.time
+    return out
+
+
 def section_hydrograph(
     steps: list[FieldStep], dem_path: Path, line: np.ndarray, segments: int
 ) -> list[dict[str, float]]:
-    """Rows of nadare's hydrograph format (HYDROGRAPH_COLUMNS, one per saved time and
-    segment) of the flow through the plan ``line`` [[x, y], [x, y]] (downstream = the
-    right of start → end, as for gates), from com1DFA's fields (module docstring)."""
-    line = np.asarray(line, float)
-    d = line[1] - line[0]
-    normal = np.array([d[1], -d[0]]) / np.hypot(*d)
-    first = _read(steps[0].files["FT"])
-    cell = min(first.cell_size)
-    xy, seg, ds = section_points(line, segments, 0.5 * cell)
-    dem = read_dem(dem_path)
-    gx, gy = _gradient(dem, xy, cell)
-    slope_along = gx * normal[0] + gy * normal[1]  # ∂z/∂n: the bed's slope across the line
-    cos = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
-    norm = np.sqrt(1.0 + slope_along**2)
-    tangent = np.column_stack([normal[0] / norm, normal[1] / norm, slope_along / norm])
-    length = float(np.hypot(*d))
-    bounds = np.linspace(0.0, length, segments + 1)
-    count = np.bincount(seg, minlength=segments).astype(float)
-    rows, volume, previous = [], np.zeros(segments), None
-    for step in steps:
-        f = {name: _read(path).value_at(xy[:, 0], xy[:, 1]) for name, path in step.files.items()}
-        f = {name: np.nan_to_num(v) for name, v in f.items()}
-        ft = np.maximum(f["FT"], 0.0)
-        q = ft / cos * (f["Vx"] * normal[0] + f["Vy"] * normal[1])  # m²/s per m of line
-        flux = np.bincount(seg, q * ds, minlength=segments)
-        if previous is not None:
-            volume += 0.5 * (flux + previous[1]) * (step.time - previous[0])
-        previous = (step.time, flux)
-        ut = f["Vx"] * tangent[:, 0] + f["Vy"] * tangent[:, 1] + f["Vz"] * tangent[:, 2]
-        weight = np.bincount(seg, ft, minlength=segments)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            velocity = np.nan_to_num(np.bincount(seg, ft * ut, minlength=segments) / weight)
-        depth_max = np.zeros(segments)
-        np.maximum.at(depth_max, seg, ft)
-        wet = np.bincount(seg, (ft > 0).astype(float), minlength=segments)
-        for k in range(segments):
-            rows.append(
-                {
-                    "t_s": step.time,
-                    "segment": k,
-                    "from_m": bounds[k],
-                    "to_m": bounds[k + 1],
-                    "flux_m3_s": float(flux[k]),
-                    "volume_m3": float(volume[k]),
-                    "mean_depth_m": float(weight[k] / count[k]),
-                    "max_depth_m": float(depth_max[k]),
-                    "velocity_m_s": float(velocity[k]),
-                    "surface_velocity_m_s": float(velocity[k]),
-                    "particles": int(wet[k]),
-                }
-            )
-    return rows
-
-
-def _gradient(dem: Raster, xy: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """(∂z/∂x, ∂z/∂y) of the DEM at plan points, central differences over ±step (m);
-    0 where the DEM has no data around a point."""
-    x, y = xy[:, 0], xy[:, 1]
-    gx = (dem.value_at(x + step, y) - dem.value_at(x - step, y)) / (2 * step)
-    gy = (dem.value_at(x, y + step) - dem.value_at(x, y - step)) / (2 * step)
-    return np.nan_to_num(gx), np.nan_to_num(gy)
+    """:func:`section_hydrographs` of one line."""
+    return section_hydrographs(steps, dem_path, {"line": (line, segments)})["line"]
 
 
 def line_volume(rows: list[dict[str, float]]) -> tuple[np.ndarray, np.ndarray]:
