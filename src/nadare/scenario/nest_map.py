@@ -18,12 +18,13 @@ from nadare.io.gis import GisError, read_features
 from nadare.scenario.schema import Scenario
 
 
-def parent_field(parent: Path) -> tuple[Raster, np.ndarray]:
-    """The parent's peak flow thickness raster (its grid, and the values, NaN where
-    dry), read from ``parent``/rasters/pft.* (raises OSError or GisError)."""
-    files = sorted((parent / "rasters").glob("pft.*"))
+def parent_field(parent: Path, name: str = "pft") -> tuple[Raster, np.ndarray]:
+    """The parent's peak raster ``name`` (pft, ppr, …: its grid, and the values, NaN
+    where dry), read from ``parent``/rasters/<name>.* (raises OSError or GisError)."""
+    files = sorted((parent / "rasters").glob(f"{name}.*"))
+    files = [f for f in files if f.suffix != ".prj"]
     if not files:
-        raise OSError(f"{parent}: no rasters/pft.* (was the parent run with output.figures?)")
+        raise OSError(f"{parent}: no rasters/{name}.* (was the parent run with output.figures?)")
     try:
         with rasterio.open(files[0]) as ds:
             data = ds.read(1).astype(float)
@@ -49,17 +50,7 @@ def draw_nest_map(out: Path, s: Scenario, terrain: TerrainGeometry) -> Path:
     its structures (solid), and the inflow lines."""
     parent = Path(s.nest.parent_out)
     grid, field = parent_field(parent)
-    whole = terrain.surface
-    while hasattr(whole, "base"):  # the terrain without the window and the dams
-        whole = whole.base
-    gx, gy = np.meshgrid(grid.x_centers, grid.y_centers)
-    grid.data = np.asarray(whole.height(gx.ravel(), gy.ravel()), float).reshape(gx.shape)
-    outlines = []
-    if _window_of(terrain) is not None:
-        x0, x1, y0, y1 = terrain.surface.extent()
-        outlines.append((box(x0, y0, x1, y1), "red", "this run's window"))
-    outlines += [(g, "black") for g in terrain.structure_outlines]
-    lines = [(LineString(f.gate.line), "red", f"inflow '{f.name}'") for f in terrain.inflows]
+    outlines, lines = _overlay(grid, terrain, "this run's window")
     path = parent_path(parent)
     if path is not None:
         lines.append((path, "white", "the parent's path"))
@@ -76,45 +67,22 @@ def draw_nest_map(out: Path, s: Scenario, terrain: TerrainGeometry) -> Path:
     )
 
 
-def _window_of(terrain: TerrainGeometry) -> Window | None:
-    """The child's Window under its surface (under the dams' RaisedSurface), if any."""
-    surface = terrain.surface
-    while surface is not None and not isinstance(surface, Window):
-        surface = getattr(surface, "base", None)
-    return surface
-
-
 def draw_parent_child_map(
     out: Path, s: Scenario, terrain: TerrainGeometry, grid: Raster, ppr: np.ndarray
 ) -> Path:
     """figures/map_ppr_nest.png: peak pressure (kPa) on one map, the parent's outside
     this run's window and this run's inside it (its ``ppr`` on ``grid``, sampled at the
     parent's cell centres), with the window, the structures and the inflow lines."""
-    parent_dir = Path(s.nest.parent_out)
-    files = sorted((parent_dir / "rasters").glob("ppr.*"))
-    if not files:
-        raise OSError(f"{parent_dir}: no rasters/ppr.*")
-    with rasterio.open(files[0]) as ds:
-        field = ds.read(1).astype(float)
-        base = Raster(np.zeros_like(field), ds.transform, ds.crs, ds.driver)
-    field = np.where(field > 0, field, np.nan)
-    gx, gy = np.meshgrid(base.x_centers, base.y_centers)
-    mine = Raster(np.where(ppr > 0, ppr, 0.0), grid.transform, grid.crs, grid.driver)
-    inside = np.zeros(gx.shape, bool)
+    base, field = parent_field(Path(s.nest.parent_out), "ppr")
     window = _window_of(terrain)
-    x0, x1, y0, y1 = terrain.surface.extent() if window is not None else (0, 0, 0, 0)
     if window is not None:
+        x0, x1, y0, y1 = terrain.surface.extent()
+        gx, gy = np.meshgrid(base.x_centers, base.y_centers)
         inside = (gx >= x0) & (gx <= x1) & (gy >= y0) & (gy <= y1)
-    child = mine.value_at(gx[inside], gy[inside])
-    field[inside] = np.where(child > 0, child, np.nan)
-    whole = terrain.surface
-    while hasattr(whole, "base"):
-        whole = whole.base
-    base.data = np.asarray(whole.height(gx.ravel(), gy.ravel()), float).reshape(gx.shape)
-    outlines = [(g, "black") for g in terrain.structure_outlines]
-    if window is not None:
-        outlines.append((box(x0, y0, x1, y1), "red", "this run's window (nadare inside)"))
-    lines = [(LineString(f.gate.line), "red", f"inflow '{f.name}'") for f in terrain.inflows]
+        mine = Raster(np.where(ppr > 0, ppr, 0.0), grid.transform, grid.crs, grid.driver)
+        child = mine.value_at(gx[inside], gy[inside])
+        field[inside] = np.where(child > 0, child, np.nan)
+    outlines, lines = _overlay(base, terrain, "this run's window (nadare inside)")
     return plot_map(
         out,
         base,
@@ -125,3 +93,29 @@ def draw_parent_child_map(
         outlines=outlines,
         lines=lines,
     )
+
+
+def _overlay(grid: Raster, terrain: TerrainGeometry, window_label: str) -> tuple[list, list]:
+    """Puts the uncut terrain's heights on ``grid`` (for the hillshade) and returns the
+    outlines (structures, and the window labelled ``window_label``) and the inflow lines
+    of a child's map."""
+    whole = terrain.surface
+    while hasattr(whole, "base"):  # the terrain without the window and the dams
+        whole = whole.base
+    gx, gy = np.meshgrid(grid.x_centers, grid.y_centers)
+    grid.data = np.asarray(whole.height(gx.ravel(), gy.ravel()), float).reshape(gx.shape)
+    outlines = []
+    if _window_of(terrain) is not None:
+        x0, x1, y0, y1 = terrain.surface.extent()
+        outlines.append((box(x0, y0, x1, y1), "red", window_label))
+    outlines += [(g, "black") for g in terrain.structure_outlines]
+    lines = [(LineString(f.gate.line), "red", f"inflow '{f.name}'") for f in terrain.inflows]
+    return outlines, lines
+
+
+def _window_of(terrain: TerrainGeometry) -> Window | None:
+    """The child's Window under its surface (under the dams' RaisedSurface), if any."""
+    surface = terrain.surface
+    while surface is not None and not isinstance(surface, Window):
+        surface = getattr(surface, "base", None)
+    return surface
