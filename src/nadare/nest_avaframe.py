@@ -156,19 +156,20 @@ def _section(s: Scenario) -> list[list[float]]:
     raise ScenarioError(f"nest.inflow: names no [[inflows]] entry ({s.nest.inflow!r})")
 
 
-def parent_directory(s: Scenario, child_out: Path) -> Path:
-    """Where the com1DFA parent's results are (nest.parent_out, or beside the child's)."""
+def parent_directory(s: Scenario, child_out: Path, digest: str | None = None) -> Path:
+    """Where the com1DFA parent's results are (nest.parent_out, or beside the child's);
+    ``digest``: parent_digest(s), if already at hand."""
     if s.nest.parent_out:
         return Path(s.nest.parent_out)
     name = Path(s.nest.parent_avaframe).name
-    return Path(child_out).parent / f"com1DFA-{name}-{parent_digest(s)[:12]}"
+    return Path(child_out).parent / f"com1DFA-{name}-{(digest or parent_digest(s))[:12]}"
 
 
 def prepare(s: Scenario, child_out: Path) -> Path:
     """The com1DFA parent's results directory, run there unless it holds a finished run
     of exactly this parent (same digest)."""
-    where = parent_directory(s, child_out)
-    digest = parent_digest(s)
+    digest = parent_digest(s)  # reads and hashes every input file: once
+    where = parent_directory(s, child_out, digest)
     info = read_run_json(where)
     if info.get("scenario_sha256") == digest and info.get("status") == "completed":
         log.info("nest: reusing the com1DFA parent in %s", where)
