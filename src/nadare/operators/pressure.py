@@ -114,17 +114,35 @@ def applied_laplacian(nb, coeff, diag, unknown, pressure):
     return out
 
 
+#: Rows per task of _compact's fill: each task has one scratch row, as wide as its widest.
+COMPACT_CHUNK = 64
+
+
+@njit(cache=True, inline="always")
+def _kept(coeff, index, local, a):
+    """1 if entry a of the neighbour list stays in the compact system (a non-zero
+    coefficient to a column that is an unknown), else 0: as an integer, so that the
+    loops add it instead of branching on it."""
+    return (coeff[a] != 0.0) & (local[index[a]] >= 0)
+
+
 @njit(parallel=True, cache=True)
-def _compact(offset, index, coeff, diag, unknown):
+def _compact(offset, index, coeff, diag, unknown, with_source=False):
     """The system restricted to its unknowns as a CSR matrix of local indices.
 
     Entries with a zero coefficient or a column that is not an unknown are dropped, so
     the CG iterations touch only what the product needs. Returns (rows, ptr, col, val,
     diag_local, source): rows (m,) global index of each local row, source the entry of
-    the neighbour list each compact entry came from (for per-entry data besides ``coeff``).
+    the neighbour list each compact entry came from (for per-entry data besides
+    ``coeff``; only ``with_source``, else empty).
+
+    Which entries are kept is data-dependent and unpredictable (about half the entries
+    of a wall row), so both passes are branch-free: the count adds the keep flag, and the
+    fill writes every entry's position into a scratch row and advances by the flag, then
+    copies the kept ones (on the piles state 40 % faster than branching on it).
     """
     n = unknown.shape[0]
-    local = np.full(n, -1, dtype=np.int64)
+    local = np.full(n, -1, dtype=np.int32)
     m = 0
     for i in range(n):
         if unknown[i] and diag[i] > 0.0:
@@ -139,26 +157,36 @@ def _compact(offset, index, coeff, diag, unknown):
         i = rows[r]
         c = 0
         for a in range(offset[i], offset[i + 1]):
-            if coeff[a] != 0.0 and local[index[a]] >= 0:
-                c += 1
+            c += _kept(coeff, index, local, a)
         ptr[r + 1] = c
     for r in range(m):
         ptr[r + 1] += ptr[r]
     col = np.empty(ptr[m], dtype=np.int32)
     val = np.empty(ptr[m], dtype=coeff.dtype)
-    source = np.empty(ptr[m], dtype=np.int64)
+    source = np.empty(ptr[m] if with_source else 0, dtype=np.int64)
     dl = np.empty(m)
-    for r in prange(m):
-        i = rows[r]
-        w = ptr[r]
-        for a in range(offset[i], offset[i + 1]):
-            c = local[index[a]]
-            if coeff[a] != 0.0 and c >= 0:
-                col[w] = c
-                val[w] = coeff[a]
-                source[w] = a
-                w += 1
-        dl[r] = diag[i]
+    chunks = (m + COMPACT_CHUNK - 1) // COMPACT_CHUNK
+    for c in prange(chunks):
+        lo = c * COMPACT_CHUNK
+        hi = min(m, lo + COMPACT_CHUNK)
+        widest = 0
+        for r in range(lo, hi):
+            widest = max(widest, offset[rows[r] + 1] - offset[rows[r]])
+        scratch = np.empty(widest + 1, dtype=np.int64)
+        for r in range(lo, hi):
+            i = rows[r]
+            k = 0
+            for a in range(offset[i], offset[i + 1]):
+                scratch[k] = a
+                k += _kept(coeff, index, local, a)
+            w = ptr[r]
+            for e in range(k):
+                a = scratch[e]
+                col[w + e] = local[index[a]]
+                val[w + e] = coeff[a]
+                if with_source:
+                    source[w + e] = a
+            dl[r] = diag[i]
     return rows, ptr, col, val, dl, source
 
 

@@ -257,7 +257,7 @@ def block_conjugate_gradient(
     pressure equation's _compact, every active row kept); three parallel passes per
     iteration. Returns (iterations, relative residual)."""
     n, dim = x.shape
-    rows, ptr, col, val, _, source = _compact(offset, index, coeff, np.ones(n), active)
+    rows, ptr, col, val, _, source = _compact(offset, index, coeff, np.ones(n), active, True)
     dirs = direction[source]
     xl = x[rows]
     bl = b[rows]
