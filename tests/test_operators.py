@@ -4,6 +4,7 @@ divergence and Laplacian models exact for linear / quadratic fields at interior 
 import numpy as np
 import pytest
 
+from nadare.operators import neighbors
 from nadare.operators.mps import (
     WallPairs,
     number_density,
@@ -84,6 +85,36 @@ def test_one_scan_lists_match_brute_force_on_scattered_points(dim, period):
         assert set(near.index[near.offset[i] : near.offset[i + 1]].tolist()) == want
 
 
+@pytest.mark.parametrize("period", [(0.0, 0.0, 0.0), (1.3, 0.0, 0.0), (0.0, 0.45, 0.0)])
+def test_scan_in_blocks_with_seeded_rows_matches_brute_force(monkeypatch, period):
+    """Rows in several blocks, only near seeds (a gap of rows between blocks): each
+    row's bound (computed per cell) holds the candidates the scan writes, and the
+    branch-free copy puts every near pair in its own row."""
+    monkeypatch.setattr(neighbors, "BLOCK_ROWS", 97)
+    rng = np.random.default_rng(11)
+    period = np.array(period)
+    box = np.where(period > 0, period, 1.0)
+    pts = rng.random((900, 3)) * box
+    seed = ((pts[:, 2] < 0.3) & (rng.random(900) < 0.5)).astype(np.uint8)
+    radius, near_radius = 0.16, 0.1
+    full, near = build_neighbor_lists(pts, radius, near_radius, seed, period=period)
+    has_row = np.diff(full.offset) > 0
+    assert 0 < has_row.sum() < 900
+    wide = _brute_neighbours(pts, radius, period)
+    close = _brute_neighbours(pts, near_radius, period)
+    for i in np.flatnonzero(has_row):
+        assert set(full.index[full.offset[i] : full.offset[i + 1]].tolist()) == wide[i]
+        assert set(near.index[near.offset[i] : near.offset[i + 1]].tolist()) == close[i]
+    ref = sub_list(full, pts, near_radius)
+    assert np.array_equal(near.offset, ref.offset) and np.array_equal(near.index, ref.index)
+    # the bound against the candidates: the scan's count of a row never exceeds it
+    position = np.ascontiguousarray(pts)
+    grid, cell, start, order = neighbors._bin(position, radius / 2, np.zeros(3), period)
+    rows = np.flatnonzero(has_row).astype(np.int64)
+    bound = neighbors._upper_bounds(position, rows, cell, grid, start, period, 2, radius)
+    assert np.all(bound >= np.diff(full.offset)[rows])
+
+
 def test_rows_only_for_allowed_particles(lattice):
     dim, l0, pts, ref, nb, _ = lattice
     allowed = (np.arange(pts.shape[0]) % 3 != 0).astype(np.uint8)
@@ -132,6 +163,9 @@ def test_divergence_of_linear_field_is_exact(lattice):
     u = pts @ grad.T
     div = velocity_divergence(pts, u, nb, ref)
     np.testing.assert_allclose(div[interior], np.trace(grad), rtol=1e-10)
+    rows = (np.arange(pts.shape[0]) % 2).astype(np.uint8)  # only at the rows asked for
+    part = velocity_divergence(pts, u, nb, ref, rows)
+    assert np.array_equal(part[rows == 1], div[rows == 1]) and not part[rows == 0].any()
 
 
 def test_laplacian_of_quadratic_field_is_exact(lattice):

@@ -204,23 +204,30 @@ def viscous_acceleration(position, velocity, nb, ref, is_fluid, nu, wall, out):
 
 
 @njit(parallel=True, cache=True)
-def velocity_divergence(position, velocity, nb, ref):
+def velocity_divergence(position, velocity, nb, ref, rows=None):
     """⟨∇·u⟩_i = d/n0 Σ_j (u_j − u_i)·(r_j − r_i)/|r_ij|² w(r_ij) (divergence model), 1/s,
-    with re_density and n0_density."""
+    with re_density and n0_density; with ``rows`` (n,) uint8 only where it is 1 (the
+    pressure equation's unknowns, the only rows its source is read at), 0 elsewhere."""
     n, dim = position.shape
     re, n0 = ref.re_density, ref.n0_density
+    re2 = re * re
     div = np.zeros(n)
     for i in prange(n):
+        if rows is not None and not rows[i]:
+            continue
         s = 0.0
         for a in range(nb.offset[i], nb.offset[i + 1]):
             j = nb.index[a]
-            r = _distance(position, i, j, nb.period)
-            if r >= re:
-                continue
+            r2 = 0.0
             dot = 0.0
             for k in range(dim):
-                dot += (velocity[j, k] - velocity[i, k]) * _delta(position, i, j, k, nb.period)
-            s += dot / (r * r) * weight(r, re)
+                d = _delta(position, i, j, k, nb.period)
+                r2 += d * d
+                dot += (velocity[j, k] - velocity[i, k]) * d
+            if r2 >= re2:
+                continue
+            r = np.sqrt(r2)
+            s += dot / (r * r) * weight(r, re)  # as r·r, not r2: the same bits as before
         div[i] = dim / n0 * s
     return div
 

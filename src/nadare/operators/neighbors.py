@@ -151,18 +151,31 @@ def _cell_block(cell, i, dims, px, py, pz, reach):
 
 @njit(cache=True)
 def _rows_near(cell, dims, period, seed, allowed, reach):
-    """1 for allowed particles in a cell within ``reach`` cells of a seed particle."""
+    """1 for allowed particles in a cell within ``reach`` cells of a seed particle's cell.
+
+    The cells that hold a seed are marked first and their blocks marked from them, once
+    per cell rather than once per seed (a cell holds several fluid particles)."""
     n = cell.shape[0]
-    marked = np.zeros(dims[0] * dims[1] * dims[2], dtype=np.uint8)
-    px, py, pz = _periodic_axes(period)
+    ncell = dims[0] * dims[1] * dims[2]
+    seeded = np.zeros(ncell, dtype=np.uint8)
+    centres = np.empty(n, dtype=np.int64)  # one seed particle per seeded cell
+    k = 0
     for i in range(n):
-        if not seed[i]:
-            continue
-        x0, nx, y0, ny, z0, nz = _cell_block(cell, i, dims, px, py, pz, reach)
+        if seed[i]:
+            c = cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
+            if not seeded[c]:
+                seeded[c] = 1
+                centres[k] = i
+                k += 1
+    marked = np.zeros(ncell, dtype=np.uint8)
+    px, py, pz = _periodic_axes(period)
+    for e in range(k):
+        x0, nx, y0, ny, z0, nz = _cell_block(cell, centres[e], dims, px, py, pz, reach)
         for z in range(z0, z0 + nz):
             for y in range(y0, y0 + ny):
+                base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
                 for x in range(x0, x0 + nx):
-                    marked[(x % dims[0]) + dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))] = 1
+                    marked[(x % dims[0]) + base] = 1
     rows = np.zeros(n, dtype=np.uint8)
     for i in range(n):
         if allowed[i]:
@@ -243,32 +256,66 @@ def _run(start, xa, xb, base, k, px, nx_cells):
     return start[c], start[c + 1]
 
 
+@njit(cache=True, inline="always")
+def _cell_gap(c, row, edge, prune):
+    """Distance (m) between the slab of cell index ``c`` and that of cell ``row`` (an
+    unwrapped index on a periodic axis) along one axis; 0 when the axis is not pruned."""
+    if not prune:
+        return 0.0
+    return max(abs(row - c) - 1, 0) * edge
+
+
 @njit(parallel=True, cache=True)
 def _upper_bounds(position, rows, cell, grid, start, period, reach, radius):
-    """Occupancy of the cells each row scans (_scan_block's ranges): an upper bound of its
-    neighbour count."""
+    """An upper bound of each row's neighbour count: the occupancy of the cells that a
+    search sphere centred anywhere in the row's cell reaches (each cell row of the block
+    cut in x as in _scan_block, from the cell's box instead of the particle). It holds
+    the cells _scan_block scans for every particle of the cell, and it is computed once
+    per cell, not once per row (a cell holds several rows)."""
     origin, edge, dims = grid
     m = rows.shape[0]
     dim = position.shape[1]
-    bound = np.zeros(m, dtype=np.int64)
     px, py, pz = _periodic_axes(period)
     qx, qy, qz = _prune_axes(dims, period, reach)
     radius2 = radius * radius
-    for r in prange(m):
+    ncell = dims[0] * dims[1] * dims[2]
+    slot = np.full(ncell, -1, dtype=np.int64)
+    first_row = np.empty(m, dtype=np.int64)  # one row of each distinct cell
+    k = 0
+    for r in range(m):
         i = rows[r]
+        c = cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
+        if slot[c] < 0:
+            slot[c] = k
+            first_row[k] = i
+            k += 1
+    per_cell = np.zeros(k, dtype=np.int64)
+    for e in prange(k):
+        i = first_row[e]
         x0, nx, y0, ny, z0, nz = _cell_block(cell, i, dims, px, py, pz, reach)
-        xi0 = position[i, 0]
-        xi1 = position[i, 1]
-        xi2 = position[i, 2] if dim == 3 else 0.0
+        lo = origin[0] + cell[i, 0] * edge[0]  # the cell's x slab [lo, lo + edge]
         total = 0
         for z in range(z0, z0 + nz):
-            gz = _gap(xi2, origin[2], edge[2], z, qz and dim == 3)
+            gz = _cell_gap(cell[i, 2], z, edge[2], qz and dim == 3)
             for y in range(y0, y0 + ny):
-                xa, xb, base = _row_cells(xi0, xi1, gz * gz, y, z, grid, x0, nx, qx, qy, radius2)
-                for k in range(_runs(xa, xb, px)):
-                    s0, s1 = _run(start, xa, xb, base, k, px, dims[0])
+                gy = _cell_gap(cell[i, 1], y, edge[1], qy)
+                left = radius2 - gy * gy - gz * gz
+                if left < 0.0:
+                    continue
+                xa, xb = x0, x0 + nx - 1
+                if qx:
+                    h = np.sqrt(left)
+                    xa = max(xa, int(np.floor((lo - h - origin[0]) / edge[0])))
+                    xb = min(xb, int(np.floor((lo + edge[0] + h - origin[0]) / edge[0])))
+                base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
+                for q in range(_runs(xa, xb, px)):
+                    s0, s1 = _run(start, xa, xb, base, q, px, dims[0])
                     total += s1 - s0
-        bound[r] = total
+        per_cell[e] = total
+    bound = np.empty(m, dtype=np.int64)
+    for r in range(m):
+        i = rows[r]
+        bound[r] = per_cell[slot[cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])]]
     return bound
 
 
@@ -359,18 +406,26 @@ def _scan_block(
 @njit(parallel=True, cache=True)
 def _compact(buf, first, counts, out_first, index, near_first, near_index):
     """Copy each row's neighbours from the scratch buffer to the CSR list, and those
-    marked near (stored as ~j) to the near list as well (same order)."""
+    marked near (stored as ~j) to the near list as well (same order); ``near_first``
+    has one entry more than the rows: the end of the last row's near entries.
+
+    Branch-free (which entries are near is unpredictable): every entry is written to the
+    near row's next free slot, which advances only past a near one, so the later near
+    entries overwrite the others. Once the row's near slots are full the writes go to
+    the spare last element of ``near_index`` (one more than the near pairs)."""
+    spare = near_index.shape[0] - 1
     for r in prange(counts.shape[0]):
         a = first[r]
         b = out_first[r]
         w = near_first[r]
+        end = near_first[r + 1]
         for k in range(counts[r]):
-            j = buf[a + k]
-            if j < 0:
-                j = ~j
-                near_index[w] = j
-                w += 1
+            v = buf[a + k]
+            near = v < 0
+            j = ~v if near else v
             index[b + k] = j
+            near_index[w if w < end else spare] = j
+            w += near
 
 
 def _periodic(dim: int, period: np.ndarray | None, box_lo: np.ndarray | None):
@@ -469,9 +524,11 @@ def build_neighbor_lists(
     near_offset = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(near_counts, out=near_offset[1:])
     index = np.empty(int(offset[-1]), dtype=np.int32)
-    near_index = np.empty(int(near_offset[-1]), dtype=np.int32)
+    near_index = np.empty(int(near_offset[-1]) + 1, dtype=np.int32)  # + _compact's spare
     for block, first, found, buf in blocks:
-        _compact(buf, first, found, offset[block], index, near_offset[block], near_index)
+        stops = near_offset[np.append(block, block[-1] + 1)] if block.size else near_offset[:1]
+        _compact(buf, first, found, offset[block], index, stops, near_index)
+    near_index = near_index[:-1]
     full = NeighborList(radius=radius, offset=offset, index=index, period=period)
     if same:
         return full, full

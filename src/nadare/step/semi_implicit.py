@@ -464,7 +464,7 @@ class SemiImplicitStep:
         surface value's bulk part, ViscousTerm.surface_value).
         """
         coeff, diag = self.poisson_matrix(r_star, fs)
-        laplacian_p = self.pressure_source(r_star, u_star, fs.number_density, dt)
+        laplacian_p = self.pressure_source(r_star, u_star, fs.number_density, dt, fs.unknown)
         unknown_mask = fs.unknown.astype(bool)
         dirichlet = self.surface_pressure(r_star, u_star, flow, fs, yield_pressure)
         # The known part of the pressure: pⁿ (incremental projection) less the Dirichlet
@@ -503,10 +503,12 @@ class SemiImplicitStep:
             diag[fs.soft] *= 1.0 + self.settings.surface_compressibility
         return coeff, diag
 
-    def pressure_source(self, r_star, u_star, n_star, dt) -> np.ndarray:
+    def pressure_source(self, r_star, u_star, n_star, dt, unknown=None) -> np.ndarray:
         """⟨∇²p⟩ the equation asks for (Pa/m²): (ρ/Δt)⟨∇·u*⟩ − γ(ρ/Δt²)(n* − n0)/n0
         (``source_mode = "mixed"``; ``"higher-order"``: with the divergence from Dn*/Dt,
-        mps.number_density_rate) or −(ρ/Δt²)(n* − n0)/n0 (``"density"``)."""
+        mps.number_density_rate) or −(ρ/Δt²)(n* − n0)/n0 (``"density"``). With
+        ``unknown`` (n,) uint8 the divergence is computed at those particles only (the
+        only ones the equation reads it at), 0 elsewhere."""
         s, ref = self.settings, self.ref
         compression = (n_star - ref.n0_density) / ref.n0_density
         if s.source_mode == "density":
@@ -515,7 +517,7 @@ class SemiImplicitStep:
             rate = number_density_rate(r_star, u_star, self.near, ref)
             div = -ref.dim / (ref.n0_density + ref.count0) * rate
         else:
-            div = velocity_divergence(r_star, u_star, self.near, ref)
+            div = velocity_divergence(r_star, u_star, self.near, ref, unknown)
         return (s.density / dt) * div - s.source_relaxation * (s.density / dt**2) * compression
 
     def surface_pressure(self, r_star, u_star, flow, fs, yield_pressure) -> np.ndarray | None:
