@@ -400,7 +400,9 @@ class TerrainWalls:
         """Sorted keys of the tiles within ``margin`` (plan) of any fluid particle."""
         if fluid_position.shape[0] == 0:
             return np.zeros(0, dtype=np.int64)
-        base = np.unique(self._plan_index(fluid_position[:, :-1]), axis=0)
+        # the distinct tiles under the fluid, as 1D keys (np.unique on rows sorts them as
+        # structured records, ~10x slower than on int64 keys)
+        base = key_index(np.unique(tile_keys(self._plan_index(fluid_position[:, :-1]))))
         r = int(np.ceil(self.margin / self.tile_size))
         steps = np.arange(-r, r + 1)
         if self.dim == 3 and self.periodic_width <= 0:

@@ -286,16 +286,21 @@ def shear_rate(position, velocity, nb, ref, is_fluid, deviatoric):
         if not is_fluid[i]:
             continue
         g = np.zeros((3, 3))
+        d = np.zeros(3)
         for a in range(nb.offset[i], nb.offset[i + 1]):
             j = nb.index[a]
-            r = _distance(position, i, j, nb.period)
+            r2 = 0.0
+            for q in range(dim):
+                d[q] = _delta(position, i, j, q, nb.period)
+                r2 += d[q] * d[q]
+            r = np.sqrt(r2)
             if r >= re:
                 continue
             f = weight(r, re) / (r * r)
             for p in range(dim):
                 du = velocity[j, p] - velocity[i, p]
                 for q in range(dim):
-                    g[p, q] += du * _delta(position, i, j, q, nb.period) * f
+                    g[p, q] += du * d[q] * f
         trace = 0.0
         for p in range(dim):
             trace += g[p, p] * dim / n0
