@@ -72,10 +72,11 @@ def time_steps(base: Path, work: Path, steps: int) -> dict:
 
 def floors_on(base: Path) -> dict:
     """The floor figures (benchmarks/floors.py) on the benchmark's state, one thread: the
-    triad bandwidth, and the step's neighbour list (built as the step builds it, timed)
-    against a bare pass over it."""
+    triad bandwidth, the step's neighbour list (built as the step builds it, timed)
+    against a bare pass over it, and a CG iteration on the pressure system of one step
+    from this state against the time its bytes take at the triad bandwidth."""
     import numba
-    from floors import figures
+    from floors import cg_iteration, figures
 
     from nadare.io.checkpoint import read_latest
     from nadare.scenario.build import build_step, check_scenario, resolve
@@ -92,7 +93,13 @@ def floors_on(base: Path) -> dict:
         t0 = time.perf_counter()
         step.update_neighbors(particles)
         times.append(time.perf_counter() - t0)
-    return figures(particles.position, step.neighbors, statistics.median(times))
+    out = figures(particles.position, step.neighbors, statistics.median(times))
+    systems = []
+    solve = step.solver.solve
+    step.solver.solve = lambda system, x: systems.append(system) or solve(system, x)
+    step.advance(particles, 0.004)  # one step (4 ms, the Courant step of the state)
+    out["cg"] = cg_iteration(systems[0], out["triad_gb_s"] * 1e9)
+    return out
 
 
 def main() -> None:
@@ -121,7 +128,10 @@ def main() -> None:
         f"({floor['neighbor_pairs']:,} pairs) built in {floor['neighbor_build_ms']:.1f} ms = "
         f"{floor['neighbor_build_mpairs_s']:.0f} Mpairs/s, a bare pass over it "
         f"{floor['bare_pair_loop_mpairs_s']:.0f} Mpairs/s "
-        f"(build / bare = {floor['neighbor_build_vs_bare']:.2f})"
+        f"(build / bare = {floor['neighbor_build_vs_bare']:.2f}); one CG iteration "
+        f"({floor['cg']['unknowns']:,} unknowns, {floor['cg']['entries']:,} entries) "
+        f"{floor['cg']['iteration_ms']:.2f} ms against {floor['cg']['floor_ms']:.2f} ms for "
+        f"its bytes at the triad bandwidth ({floor['cg']['iteration_vs_floor']:.1f}x)"
     )
     out = HERE / "out" / f"bench_piles_{args.label}.json"
     out.parent.mkdir(exist_ok=True)

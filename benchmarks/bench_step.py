@@ -92,6 +92,7 @@ def measure(
     n = particles.n
     ps = n * steps
     floor = _floors(particles.position, stepper.neighbors, totals.get("neighbors", 0.0) / steps)
+    floor["cg"] = _cg_floor(stepper, particles, dt, floor["triad_gb_s"] * 1e9)
     return {
         "scenario": scenario,
         "spacing_m": spacing,
@@ -120,6 +121,19 @@ def _floors(position, neighbors, neighbor_s_per_step: float) -> dict:
     from floors import figures
 
     return figures(position, neighbors, neighbor_s_per_step)
+
+
+def _cg_floor(stepper, particles, dt: float, triad_bytes_s: float) -> dict:
+    """One more step (after the memory was read), whose pressure system gives the CG
+    iteration's time against its floor (floors.cg_iteration)."""
+    from floors import cg_iteration
+
+    systems = []
+    solve = stepper.solver.solve
+    stepper.solver.solve = lambda system, x: systems.append(system) or solve(system, x)
+    stepper.advance(particles, dt)
+    stepper.solver.solve = solve
+    return cg_iteration(systems[0], triad_bytes_s)
 
 
 def main() -> None:
@@ -180,7 +194,9 @@ def main() -> None:
                 f"{'':8s} floors: triad {f['triad_gb_s']:.1f} GB/s; neighbour list built at "
                 f"{f['neighbor_build_mpairs_s']:.0f} Mpairs/s, a bare pass over it runs at "
                 f"{f['bare_pair_loop_mpairs_s']:.0f} Mpairs/s "
-                f"(build / bare = {f['neighbor_build_vs_bare']:.2f})",
+                f"(build / bare = {f['neighbor_build_vs_bare']:.2f}); one CG iteration "
+                f"{f['cg']['iteration_ms']:.2f} ms, its bytes at the triad bandwidth "
+                f"{f['cg']['floor_ms']:.2f} ms ({f['cg']['iteration_vs_floor']:.1f}x)",
                 flush=True,
             )
     machine = {

@@ -8,6 +8,10 @@ can do at best for the two patterns the step is made of.
   position and sums the squared distances — the least work any pair operator does — in
   pairs per second; the floor of the operators and of the neighbour search (which, on
   top, visits the candidates it rejects).
+- ``cg_iteration``: one Jacobi-CG iteration on a step's pressure system (its matrix
+  product and vector updates, the solver's own kernels) against the time its bytes take
+  at the triad bandwidth: the compact matrix once (int32 column + float32 value per
+  entry, int64 row pointer) and seven float64 vectors of the unknowns.
 
 Both take the numba thread count that is set when they are called; each returns the
 median of ``repeats`` timed calls after one warm-up.
@@ -82,4 +86,34 @@ def figures(position: np.ndarray, neighbors, build_seconds: float) -> dict:
         "bare_pair_loop_mpairs_s": bare / 1e6,
         "neighbor_build_mpairs_s": built / 1e6,
         "neighbor_build_vs_bare": built / bare if bare > 0 else 0.0,
+    }
+
+
+def cg_iteration(system, triad_bytes_s: float, repeats: int = 20) -> dict:
+    """One CG iteration on ``system`` (a PoissonSystem of a step) against its floor:
+    {unknowns, entries, iteration_ms (matrix product + residual update + new direction),
+    floor_ms (its bytes at ``triad_bytes_s``), iteration_vs_floor}."""
+    from nadare.operators.pressure import _compact, _matvec, _step_residual, _update_direction
+
+    rows, ptr, col, val, diag, _ = _compact(
+        system.offset, system.index, system.coeff, system.diag, system.unknown
+    )
+    m = rows.shape[0]
+    x, r, p, q, z = (np.ones(m) for _ in range(5))
+    inv = 1.0 / diag
+
+    def iteration():
+        _matvec(ptr, col, val, diag, p, q)
+        _step_residual(x, r, p, q, inv, z, 1e-30)
+        _update_direction(p, z, 1.0)
+
+    t = _median_time(iteration, repeats)
+    nbytes = ptr[-1] * (4 + 4) + (m + 1) * 8 + 7 * m * 8
+    floor = nbytes / triad_bytes_s
+    return {
+        "unknowns": int(m),
+        "entries": int(ptr[-1]),
+        "iteration_ms": t * 1e3,
+        "floor_ms": floor * 1e3,
+        "iteration_vs_floor": t / floor if floor > 0 else 0.0,
     }
