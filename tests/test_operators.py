@@ -85,7 +85,10 @@ def test_one_scan_lists_match_brute_force_on_scattered_points(dim, period):
         assert set(near.index[near.offset[i] : near.offset[i + 1]].tolist()) == want
 
 
-@pytest.mark.parametrize("period", [(0.0, 0.0, 0.0), (1.3, 0.0, 0.0), (0.0, 0.45, 0.0)])
+@pytest.mark.parametrize(
+    "period",
+    [(0.0, 0.0, 0.0), (1.3, 0.0, 0.0), (0.0, 0.45, 0.0), (0.0, 0.0), (0.37, 0.0)],
+)
 def test_scan_in_blocks_with_seeded_rows_matches_brute_force(monkeypatch, period):
     """Rows in several blocks, only near seeds (a gap of rows between blocks): each
     row's bound (computed per cell) holds the candidates the scan writes, and the
@@ -94,8 +97,9 @@ def test_scan_in_blocks_with_seeded_rows_matches_brute_force(monkeypatch, period
     rng = np.random.default_rng(11)
     period = np.array(period)
     box = np.where(period > 0, period, 1.0)
-    pts = rng.random((900, 3)) * box
-    seed = ((pts[:, 2] < 0.3) & (rng.random(900) < 0.5)).astype(np.uint8)
+    dim = period.shape[0]
+    pts = rng.random((900, dim)) * box
+    seed = ((pts[:, -1] < 0.3) & (rng.random(900) < 0.5)).astype(np.uint8)
     radius, near_radius = 0.16, 0.1
     full, near = build_neighbor_lists(pts, radius, near_radius, seed, period=period)
     has_row = np.diff(full.offset) > 0
@@ -109,7 +113,7 @@ def test_scan_in_blocks_with_seeded_rows_matches_brute_force(monkeypatch, period
     assert np.array_equal(near.offset, ref.offset) and np.array_equal(near.index, ref.index)
     # the bound against the candidates: the scan's count of a row never exceeds it
     position = np.ascontiguousarray(pts)
-    grid, cell, start, order = neighbors._bin(position, radius / 2, np.zeros(3), period)
+    grid, cell, start, order = neighbors._bin(position, radius / 2, np.zeros(dim), period)
     rows = np.flatnonzero(has_row).astype(np.int64)
     bound = neighbors._upper_bounds(position, rows, cell, grid, start, period, 2, radius)
     assert np.all(bound >= np.diff(full.offset)[rows])
