@@ -404,3 +404,32 @@ def test_the_buffer_is_laid_on_the_snow_cover(tmp_path):
     assert upstream.any()
     # (the checkpoint is written after a step, which moved the buffer a little)
     assert above[upstream].min() == pytest.approx(0.2 + 0.5 * L0, abs=0.2 * L0)
+
+
+def test_the_cover_under_the_buffer_is_bed(tmp_path):
+    """The snow cover under the buffer (upstream of the line by less than the buffer's
+    length + l0) is bed, not cover: never eroded, so that a child does not take in again
+    what its parent's flow through the line already holds. The cover beyond it, up- and
+    downstream, stays erodible, and run.json counts what was made bed."""
+    from helpers import snapshot
+    from nadare.geometry.terrain_walls import TERRAIN_ID_FLAG
+
+    sc = film(0.05)
+    sc["erodible"] = {"thickness_m": 0.2, "x_m": [0.0, 3.0]}
+    sc["output"]["snapshot_interval_s"] = 0.05
+    out = run(write_scenario(tmp_path / "s.toml", sc), out=tmp_path / "run", quiet=True)
+    info = run_json(out)
+    assert info["status"] == "completed", info["reason"]
+    pts, f = snapshot(out, 0)
+    x, kind = pts[:, 0], f["kind"]
+    own = (f["id"] & TERRAIN_ID_FLAG) == 0  # not the terrain's own wall layers
+    buffer_start = 1.0 - (5 * L0 + L0) * math.cos(math.radians(THETA))  # in plan
+    under = own & (x > buffer_start + 0.5 * L0) & (x < 1.0 - 0.5 * L0)
+    assert np.all(kind[under & (kind != Kind.FLUID)] == Kind.WALL)
+    made_bed = int(np.count_nonzero(under & (kind == Kind.WALL)))
+    assert made_bed >= 2 * 5  # two layers over the buffer's length
+    assert np.any(kind[own & (x < buffer_start - L0)] == Kind.ERODIBLE)
+    assert np.any(kind[own & (x > 1.0)] == Kind.ERODIBLE)
+    counted = info["terrain"]["inflows"]["feed"]["cover_as_bed"]
+    band = own & (kind == Kind.WALL) & (x < 1.0) & (x > buffer_start - L0)
+    assert counted == int(np.count_nonzero(band))

@@ -113,6 +113,8 @@ class InflowSection:
     along: np.ndarray = field(default_factory=lambda: np.zeros(0))
     next_id: int = 0
     started: bool = False
+    #: snow-cover particles under the buffer made bed (scenario/terrain.py, docs/nesting.md)
+    cover_as_bed: int = 0
 
     def __post_init__(self) -> None:
         self.columns = self._sites()
@@ -410,4 +412,5 @@ class InflowSection:
             "entered_volume_m3": self.entered * volume,
             "in_buffer": int(self.ids.size),
             "added": self.inflow,
+            "cover_as_bed": self.cover_as_bed,
         }

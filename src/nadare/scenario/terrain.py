@@ -336,6 +336,7 @@ def build_terrain(
     static = _static_particles(s, built, cover_part)
     inflows = build_inflows(s, surface)
     _check_buffers_clear(s, inflows, fluid, static[:2])
+    _fix_cover_under_buffers(s, inflows, static[0], static[1])
     buffers = [f.initial_particles() for f in inflows]
     fluid = np.concatenate([fluid, *(b[0] for b in buffers)])
     # the flow's place before it starts: the release and the inflows' full buffers
@@ -1169,6 +1170,32 @@ def _check_buffers_clear(s: Scenario, inflows, fluid: np.ndarray, static) -> Non
                     f"inflows.{i} ({f.name}): its buffer zone ({f.buffer:.3g} m upstream of "
                     f"the line) overlaps {what}; move the line, or the release or structure"
                 )
+
+
+def _fix_cover_under_buffers(s: Scenario, inflows, position, kind) -> None:
+    """The snow cover under an inflow's buffer is bed, not cover: its kind becomes WALL
+    (in place), so that it is never eroded, and each inflow counts its share
+    (``cover_as_bed``, in run.json; docs/nesting.md, "The cover under the buffer"). The
+    parent's flow through the line already holds the snow it entrained above the line; a
+    child that eroded the cover under its buffer as well took that snow in twice
+    (measured: 0.81 m³, half of the child's surplus at the pile line in
+    examples/nest_piles). "Under the buffer": upstream of the line by less than the
+    buffer's length along the bed plus one l0, and within one l0 of the line's ends."""
+    l0, dim = s.numerics.spacing_m, s.dimension
+    cover = kind == Kind.ERODIBLE
+    for f in inflows:
+        signed, along = f.gate.frame(position[:, : dim - 1], dim)
+        margin = l0 / f.gate.length if dim == 3 else 0.0
+        under = (
+            cover
+            & (signed < 0.0)
+            & (signed > -(f.buffer + l0))
+            & (along > -margin)
+            & (along < 1.0 + margin)
+        )
+        kind[under] = Kind.WALL
+        cover &= ~under
+        f.cover_as_bed = int(under.sum())
 
 
 def _gates(s: Scenario, fluid: np.ndarray) -> list[GateLine]:
