@@ -156,18 +156,18 @@ def _rows_near(cell, dims, period, seed, allowed, reach):
     The cells that hold a seed are marked first and their blocks marked from them, once
     per cell rather than once per seed (a cell holds several fluid particles)."""
     n = cell.shape[0]
-    ncell = dims[0] * dims[1] * dims[2]
-    seeded = np.zeros(ncell, dtype=np.uint8)
+    # one byte per cell: bit 1 "within reach of a seed", bit 2 "holds a seed" (the cell
+    # grid spans the particles' bounding box, so its size is what to keep small)
+    marked = np.zeros(dims[0] * dims[1] * dims[2], dtype=np.uint8)
     centres = np.empty(n, dtype=np.int64)  # one seed particle per seeded cell
     k = 0
     for i in range(n):
         if seed[i]:
             c = cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
-            if not seeded[c]:
-                seeded[c] = 1
+            if not marked[c] & 2:
+                marked[c] |= 2
                 centres[k] = i
                 k += 1
-    marked = np.zeros(ncell, dtype=np.uint8)
     px, py, pz = _periodic_axes(period)
     for e in range(k):
         x0, nx, y0, ny, z0, nz = _cell_block(cell, centres[e], dims, px, py, pz, reach)
@@ -175,11 +175,11 @@ def _rows_near(cell, dims, period, seed, allowed, reach):
             for y in range(y0, y0 + ny):
                 base = dims[0] * ((y % dims[1]) + dims[1] * (z % dims[2]))
                 for x in range(x0, x0 + nx):
-                    marked[(x % dims[0]) + base] = 1
+                    marked[(x % dims[0]) + base] |= 1
     rows = np.zeros(n, dtype=np.uint8)
     for i in range(n):
         if allowed[i]:
-            rows[i] = marked[cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])]
+            rows[i] = marked[cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])] & 1
     return rows
 
 
@@ -279,7 +279,7 @@ def _upper_bounds(position, rows, cell, grid, start, period, reach, radius):
     qx, qy, qz = _prune_axes(dims, period, reach)
     radius2 = radius * radius
     ncell = dims[0] * dims[1] * dims[2]
-    slot = np.full(ncell, -1, dtype=np.int64)
+    slot = np.full(ncell, -1, dtype=np.int32)  # int32: 4 bytes per cell of the grid
     first_row = np.empty(m, dtype=np.int64)  # one row of each distinct cell
     k = 0
     for r in range(m):
