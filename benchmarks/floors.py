@@ -10,8 +10,7 @@ can do at best for the two patterns the step is made of.
   top, visits the candidates it rejects).
 - ``cg_iteration``: one Jacobi-CG iteration on a step's pressure system (its matrix
   product and vector updates, the solver's own kernels) against the time its bytes take
-  at the triad bandwidth: the compact matrix once (int32 column + float32 value per
-  entry, int64 row pointer) and seven float64 vectors of the unknowns.
+  at the triad bandwidth (cg_iteration's docstring lists them).
 
 Both take the numba thread count that is set when they are called; each returns the
 median of ``repeats`` timed calls after one warm-up.
@@ -91,24 +90,35 @@ def figures(position: np.ndarray, neighbors, build_seconds: float) -> dict:
 
 def cg_iteration(system, triad_bytes_s: float, repeats: int = 20) -> dict:
     """One CG iteration on ``system`` (a PoissonSystem of a step) against its floor:
-    {unknowns, entries, iteration_ms (matrix product + residual update + new direction),
-    floor_ms (its bytes at ``triad_bytes_s``), iteration_vs_floor}."""
-    from nadare.operators.pressure import _compact, _matvec, _step_residual, _update_direction
+    {unknowns, entries (stored: the upper triangle), iteration_ms (the solver's product
+    + residual update + new direction), floor_ms (its bytes at ``triad_bytes_s``),
+    iteration_vs_floor}. The bytes: the stored matrix once (int32 column + float32
+    value per entry, int64 row pointer), seven float64 vectors of the unknowns, and the
+    product's scatter buffers written and read once."""
+    import numba
+
+    from nadare.operators.pressure import (
+        _compact,
+        _half_matvec,
+        _step_residual,
+        _update_direction,
+    )
 
     rows, ptr, col, val, diag, _ = _compact(
-        system.offset, system.index, system.coeff, system.diag, system.unknown
+        system.offset, system.index, system.coeff, system.diag, system.unknown, False, True
     )
     m = rows.shape[0]
     x, r, p, q, z = (np.ones(m) for _ in range(5))
     inv = 1.0 / diag
+    scatter = np.empty((max(min(numba.get_num_threads(), m), 1), m))
 
     def iteration():
-        _matvec(ptr, col, val, diag, p, q)
+        _half_matvec(ptr, col, val, diag, p, q, scatter)
         _step_residual(x, r, p, q, inv, z, 1e-30)
         _update_direction(p, z, 1.0)
 
     t = _median_time(iteration, repeats)
-    nbytes = ptr[-1] * (4 + 4) + (m + 1) * 8 + 7 * m * 8
+    nbytes = ptr[-1] * (4 + 4) + (m + 1) * 8 + 7 * m * 8 + 2 * scatter.size * 8
     floor = nbytes / triad_bytes_s
     return {
         "unknowns": int(m),

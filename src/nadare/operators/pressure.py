@@ -127,14 +127,16 @@ def _kept(coeff, index, local, a):
 
 
 @njit(parallel=True, cache=True)
-def _compact(offset, index, coeff, diag, unknown, with_source=False):
+def _compact(offset, index, coeff, diag, unknown, with_source=False, upper=False):
     """The system restricted to its unknowns as a CSR matrix of local indices.
 
     Entries with a zero coefficient or a column that is not an unknown are dropped, so
-    the CG iterations touch only what the product needs. Returns (rows, ptr, col, val,
-    diag_local, source): rows (m,) global index of each local row, source the entry of
-    the neighbour list each compact entry came from (for per-entry data besides
-    ``coeff``; only ``with_source``, else empty).
+    the CG iterations touch only what the product needs. With ``upper``, only the
+    entries above the diagonal (column > row, local indices) are kept: the matrix is
+    symmetric, and _half_matvec uses each of them for its row and its column. Returns
+    (rows, ptr, col, val, diag_local, source): rows (m,) global index of each local row,
+    source the entry of the neighbour list each compact entry came from (for per-entry
+    data besides ``coeff``; only ``with_source``, else empty).
 
     Which entries are kept is data-dependent and unpredictable (about half the entries
     of a wall row), so both passes are branch-free: the count adds the keep flag, and the
@@ -157,7 +159,7 @@ def _compact(offset, index, coeff, diag, unknown, with_source=False):
         i = rows[r]
         c = 0
         for a in range(offset[i], offset[i + 1]):
-            c += _kept(coeff, index, local, a)
+            c += _kept(coeff, index, local, a) & ((not upper) | (local[index[a]] > r))
         ptr[r + 1] = c
     for r in range(m):
         ptr[r + 1] += ptr[r]
@@ -178,7 +180,7 @@ def _compact(offset, index, coeff, diag, unknown, with_source=False):
             k = 0
             for a in range(offset[i], offset[i + 1]):
                 scratch[k] = a
-                k += _kept(coeff, index, local, a)
+                k += _kept(coeff, index, local, a) & ((not upper) | (local[index[a]] > r))
             w = ptr[r]
             for e in range(k):
                 a = scratch[e]
@@ -191,16 +193,42 @@ def _compact(offset, index, coeff, diag, unknown, with_source=False):
 
 
 @njit(parallel=True, cache=True)
-def _matvec(ptr, col, val, diag, x, out):
-    """out = A x on the compact system; returns x·out (one parallel pass)."""
-    m = x.shape[0]
+def _half_matvec(ptr, col, val, diag, x, out, scatter):
+    """out = A x from the upper triangle only (A = D − U − Uᵀ, U the entries of
+    ``_compact(..., upper=True)``); returns x·out.
+
+    Each stored entry is read once and used twice: for its row (a sum kept in a register)
+    and for its column (scattered). The rows are cut into ``scatter.shape[0]`` chunks,
+    one per thread; each chunk scatters into its own row of ``scatter`` (chunks × m), and
+    the second pass adds them up, so no two threads write the same place. On the piles
+    state's system, serial, 0.385 ms against 0.552 ms for the full matrix (the product is
+    bound by its instructions per entry, which this halves). The sums run in another
+    order than the full product's, and the chunks follow the thread count: the result
+    is deterministic for a given thread count."""
+    chunks, m = scatter.shape
+    size = (m + chunks - 1) // chunks
+    for t in prange(chunks):
+        lo = t * size
+        hi = min(m, lo + size)
+        for r in range(lo, m):
+            scatter[t, r] = 0.0
+        for r in range(lo, hi):
+            xr = x[r]
+            s = diag[r] * xr
+            for a in range(ptr[r], ptr[r + 1]):
+                c = col[a]
+                v = val[a]
+                s -= v * x[c]
+                scatter[t, c] -= v * xr
+            out[r] = s
     dot = 0.0
     for r in prange(m):
-        s = diag[r] * x[r]
-        for a in range(ptr[r], ptr[r + 1]):
-            s -= val[a] * x[col[a]]
-        out[r] = s
-        dot += x[r] * s
+        v = out[r]
+        for t in range(chunks):
+            if t * size <= r:  # chunks that start after r wrote nothing there
+                v += scatter[t, r]
+        out[r] = v
+        dot += x[r] * v
     return dot
 
 
@@ -235,7 +263,18 @@ def _compression_left(rmax, residual_scale):
 
 @njit(cache=True)
 def conjugate_gradient(
-    offset, index, coeff, diag, unknown, b, x, tol, max_iter, residual_scale=0.0, scaled_tol=0.0
+    offset,
+    index,
+    coeff,
+    diag,
+    unknown,
+    b,
+    x,
+    tol,
+    max_iter,
+    residual_scale=0.0,
+    scaled_tol=0.0,
+    chunks=1,
 ):
     """Jacobi-preconditioned CG on the system of the unknowns; ``x`` is the warm start and
     result (entries that are not unknowns are set to 0).
@@ -244,11 +283,14 @@ def conjugate_gradient(
     ‖r‖₂ ≤ tol ‖b‖₂, or, with ``residual_scale`` > 0, when ‖r‖∞ · residual_scale ≤
     ``scaled_tol`` (the pressure equation's residual as the compression per step that it
     leaves unresolved: residual_scale = Δt²/ρ; docs/numerics.md, "Stopping the pressure
-    solve"). Three parallel passes per iteration (fused reductions).
+    solve"). The product uses the upper triangle only (_half_matvec), its rows cut into
+    ``chunks`` (the caller's numba thread count: numba's get_num_threads cannot be called
+    in a cached function). Three parallel passes per iteration (fused reductions).
     Returns (iterations, relative residual, ‖r‖∞ · residual_scale — +inf without a scale).
     """
-    rows, ptr, col, val, dl, _ = _compact(offset, index, coeff, diag, unknown)
+    rows, ptr, col, val, dl, _ = _compact(offset, index, coeff, diag, unknown, False, True)
     m = rows.shape[0]
+    scatter = np.empty((max(min(chunks, m), 1), m))  # one row per chunk
     xl = np.empty(m)
     bl = np.empty(m)
     inv = np.empty(m)
@@ -266,7 +308,7 @@ def conjugate_gradient(
     res = np.empty(m)
     q = np.empty(m)
     z = np.empty(m)
-    _matvec(ptr, col, val, dl, xl, q)
+    _half_matvec(ptr, col, val, dl, xl, q, scatter)
     rr = 0.0
     rz = 0.0
     rmax = 0.0
@@ -281,7 +323,7 @@ def conjugate_gradient(
     left = _compression_left(rmax, residual_scale)
     it = 0
     while not (rel <= tol or left <= scaled_tol) and it < max_iter:
-        pq = _matvec(ptr, col, val, dl, p, q)
+        pq = _half_matvec(ptr, col, val, dl, p, q, scatter)
         alpha = rz / pq
         rr, rz_new, rmax = _step_residual(xl, res, p, q, inv, z, alpha)
         it += 1

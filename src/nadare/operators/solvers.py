@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+import numba
 import numpy as np
 
 from nadare.operators.pressure import PoissonSystem, conjugate_gradient
@@ -54,6 +55,7 @@ class JacobiCG:
             self.max_iterations,
             scale,
             self.compression_tolerance,
+            numba.get_num_threads(),
         )
         converged = rel <= self.tolerance or compression <= self.compression_tolerance
         return SolveResult(int(it), float(rel), bool(converged))
