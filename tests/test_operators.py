@@ -326,6 +326,30 @@ def test_cg_stops_at_the_compression_per_step_it_leaves(lattice):
     assert runs[1.0e-8][0] < runs[1.0e-10][0] < runs[0.0][0]
 
 
+@pytest.mark.parametrize("chunks", [1, 2, 3])
+def test_half_storage_product_is_the_full_product(lattice, chunks):
+    """The CG's product from the upper triangle (each entry used for its row and its
+    column, the columns scattered per chunk) equals D x − Σ_j a_ij x_j of the whole
+    compact matrix, for one chunk and for several (the parallel path)."""
+    import scipy.sparse as sps
+
+    from nadare.operators.pressure import _compact, _half_matvec
+
+    dim, l0, pts, ref, nb, interior = lattice
+    n, unknown, coeff, diag = _interior_poisson(lattice)
+    rows, ptr, col, val, dl, _ = _compact(nb.offset, nb.index, coeff, diag, unknown)
+    m = rows.shape[0]
+    full = sps.diags(dl) - sps.csr_matrix((val.astype(float), col, ptr), shape=(m, m))
+    h = _compact(nb.offset, nb.index, coeff, diag, unknown, False, True)
+    assert np.array_equal(h[0], rows) and h[1][-1] * 2 == ptr[-1]  # half the entries
+    x = np.random.default_rng(5).normal(size=m)
+    out = np.empty(m)
+    dot = _half_matvec(h[1], h[2], h[3], h[4], x, out, np.empty((chunks, m)))
+    want = full @ x
+    np.testing.assert_allclose(out, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    assert dot == pytest.approx(x @ want, rel=1e-12)
+
+
 def test_column_cg_solves_the_implicit_viscous_step_like_one_component_at_a_time(lattice):
     """The d velocity components of (I − Δt⟨ν∇²⟩) u* = u + Δt g solved together
     (pressure.conjugate_gradient_columns) satisfy the equation with walls present, and

@@ -192,40 +192,56 @@ def _compact(offset, index, coeff, diag, unknown, with_source=False, upper=False
     return rows, ptr, col, val, dl, source
 
 
+@njit(cache=True)
+def _half_rows(ptr, col, val, diag, x, out, scatter, lo, hi):
+    """Rows lo … hi − 1 of the half product: out[r] = d_r x_r − Σ_c a_rc x_c over the
+    stored (upper) entries, and −a_rc x_r scattered into ``scatter[c]`` (c > r). With
+    ``scatter`` = ``out`` (one chunk), row r's column parts arrive before row r is done,
+    from the rows above it, so ``out[r]`` is added to, not set."""
+    for r in range(lo, hi):
+        xr = x[r]
+        s = diag[r] * xr
+        for a in range(ptr[r], ptr[r + 1]):
+            c = col[a]
+            v = val[a]
+            s -= v * x[c]
+            scatter[c] -= v * xr
+        out[r] += s
+
+
 @njit(parallel=True, cache=True)
 def _half_matvec(ptr, col, val, diag, x, out, scatter):
     """out = A x from the upper triangle only (A = D − U − Uᵀ, U the entries of
     ``_compact(..., upper=True)``); returns x·out.
 
-    Each stored entry is read once and used twice: for its row (a sum kept in a register)
-    and for its column (scattered). The rows are cut into ``scatter.shape[0]`` chunks,
-    one per thread; each chunk scatters into its own row of ``scatter`` (chunks × m), and
-    the second pass adds them up, so no two threads write the same place. On the piles
-    state's system, serial, 0.385 ms against 0.552 ms for the full matrix (the product is
-    bound by its instructions per entry, which this halves). The sums run in another
-    order than the full product's, and the chunks follow the thread count: the result
-    is deterministic for a given thread count."""
+    Each stored entry is read once and used twice: for its row (a sum in a register) and
+    for its column (scattered). On one chunk the scatter goes straight into ``out``. On
+    several, the rows are cut into ``scatter.shape[0]`` chunks, one per thread, each
+    scattering into its own row of ``scatter`` (chunks × m); a second pass adds them up,
+    so no two threads write the same place. On the piles state's system, one thread:
+    0.39 ms against 0.57 ms for the full matrix (the product is bound by its
+    instructions per entry, which this halves). The sums run in another order than the
+    full product's, and the chunks follow the thread count: the result is deterministic
+    for a given thread count."""
     chunks, m = scatter.shape
+    out[:] = 0.0
+    if chunks == 1:
+        _half_rows(ptr, col, val, diag, x, out, out, 0, m)
+        dot = 0.0
+        for r in range(m):
+            dot += x[r] * out[r]
+        return dot
     size = (m + chunks - 1) // chunks
     for t in prange(chunks):
         lo = t * size
-        hi = min(m, lo + size)
-        for r in range(lo, m):
-            scatter[t, r] = 0.0
-        for r in range(lo, hi):
-            xr = x[r]
-            s = diag[r] * xr
-            for a in range(ptr[r], ptr[r + 1]):
-                c = col[a]
-                v = val[a]
-                s -= v * x[c]
-                scatter[t, c] -= v * xr
-            out[r] = s
+        buf = scatter[t]
+        buf[lo:] = 0.0
+        _half_rows(ptr, col, val, diag, x, out, buf, lo, min(m, lo + size))
     dot = 0.0
     for r in prange(m):
         v = out[r]
         for t in range(chunks):
-            if t * size <= r:  # chunks that start after r wrote nothing there
+            if t * size <= r:  # a chunk that starts after r scattered nothing to it
                 v += scatter[t, r]
         out[r] = v
         dot += x[r] * v
