@@ -102,6 +102,16 @@ def floors_on(base: Path) -> dict:
     return out
 
 
+def _cg_text(cg: dict | None) -> str:
+    if cg is None:  # an older checkout
+        return ""
+    return (
+        f"; one CG iteration ({cg['unknowns']:,} unknowns, {cg['entries']:,} stored "
+        f"entries) {cg['iteration_ms']:.2f} ms against {cg['floor_ms']:.2f} ms for its "
+        f"bytes at the triad bandwidth ({cg['iteration_vs_floor']:.1f}x)"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/nadare-bench-piles"))
@@ -128,10 +138,7 @@ def main() -> None:
         f"({floor['neighbor_pairs']:,} pairs) built in {floor['neighbor_build_ms']:.1f} ms = "
         f"{floor['neighbor_build_mpairs_s']:.0f} Mpairs/s, a bare pass over it "
         f"{floor['bare_pair_loop_mpairs_s']:.0f} Mpairs/s "
-        f"(build / bare = {floor['neighbor_build_vs_bare']:.2f}); one CG iteration "
-        f"({floor['cg']['unknowns']:,} unknowns, {floor['cg']['entries']:,} entries) "
-        f"{floor['cg']['iteration_ms']:.2f} ms against {floor['cg']['floor_ms']:.2f} ms for "
-        f"its bytes at the triad bandwidth ({floor['cg']['iteration_vs_floor']:.1f}x)"
+        f"(build / bare = {floor['neighbor_build_vs_bare']:.2f})" + _cg_text(floor["cg"])
     )
     out = HERE / "out" / f"bench_piles_{args.label}.json"
     out.parent.mkdir(exist_ok=True)

@@ -136,6 +136,15 @@ def _cg_floor(stepper, particles, dt: float, triad_bytes_s: float) -> dict:
     return cg_iteration(systems[0], triad_bytes_s)
 
 
+def _cg_text(cg: dict | None) -> str:
+    if cg is None:
+        return ""
+    return (
+        f"; one CG iteration {cg['iteration_ms']:.2f} ms, its bytes at the triad bandwidth "
+        f"{cg['floor_ms']:.2f} ms ({cg['iteration_vs_floor']:.1f}x)"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -194,9 +203,7 @@ def main() -> None:
                 f"{'':8s} floors: triad {f['triad_gb_s']:.1f} GB/s; neighbour list built at "
                 f"{f['neighbor_build_mpairs_s']:.0f} Mpairs/s, a bare pass over it runs at "
                 f"{f['bare_pair_loop_mpairs_s']:.0f} Mpairs/s "
-                f"(build / bare = {f['neighbor_build_vs_bare']:.2f}); one CG iteration "
-                f"{f['cg']['iteration_ms']:.2f} ms, its bytes at the triad bandwidth "
-                f"{f['cg']['floor_ms']:.2f} ms ({f['cg']['iteration_vs_floor']:.1f}x)",
+                f"(build / bare = {f['neighbor_build_vs_bare']:.2f})" + _cg_text(f["cg"]),
                 flush=True,
             )
     machine = {

@@ -88,21 +88,25 @@ def figures(position: np.ndarray, neighbors, build_seconds: float) -> dict:
     }
 
 
-def cg_iteration(system, triad_bytes_s: float, repeats: int = 20) -> dict:
+def cg_iteration(system, triad_bytes_s: float, repeats: int = 20) -> dict | None:
     """One CG iteration on ``system`` (a PoissonSystem of a step) against its floor:
     {unknowns, entries (stored: the upper triangle), iteration_ms (the solver's product
     + residual update + new direction), floor_ms (its bytes at ``triad_bytes_s``),
-    iteration_vs_floor}. The bytes: the stored matrix once (int32 column + float32
-    value per entry, int64 row pointer), seven float64 vectors of the unknowns, and the
-    product's scatter buffers written and read once."""
+    iteration_vs_floor}; None for a checkout without these kernels. The bytes: the
+    stored matrix once (int32 column + float32 value per entry, int64 row pointer), seven
+    float64 vectors of the unknowns, and the product's scatter buffers written and read
+    once."""
     import numba
 
-    from nadare.operators.pressure import (
-        _compact,
-        _half_matvec,
-        _step_residual,
-        _update_direction,
-    )
+    try:
+        from nadare.operators.pressure import (
+            _compact,
+            _half_matvec,
+            _step_residual,
+            _update_direction,
+        )
+    except ImportError:  # a checkout older than the half-storage product (2026-12-22)
+        return None
 
     rows, ptr, col, val, diag, _ = _compact(
         system.offset, system.index, system.coeff, system.diag, system.unknown, False, True
