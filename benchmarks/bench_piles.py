@@ -87,6 +87,7 @@ def floors_on(base: Path) -> dict:
     particles = read_latest(base).particles
     step = build_step(s, check_scenario(s))
     step.settings.reorder_every = 0
+    step.request_reorder()  # once, as the run does at its first step: cell order
     step.update_neighbors(particles)  # warm-up
     times = []
     for _ in range(5):
