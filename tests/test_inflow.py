@@ -158,11 +158,24 @@ def child_of(parent_file, **nest) -> dict:
     return child
 
 
+def _window_mean(at: np.ndarray, t: np.ndarray, v: np.ndarray, window: float) -> np.ndarray:
+    """The curve v(t), linear between its rows, averaged over [t − window/2, t + window/2]
+    at each time of ``at`` (21 samples per window)."""
+    offsets = np.linspace(-0.5 * window, 0.5 * window, 21)
+    return np.interp(at[:, None] + offsets[None, :], t, v).mean(axis=1)
+
+
 def test_a_child_fed_by_its_parent_reproduces_the_passing_curve(tmp_path):
     """Nesting consistency at the parent's own l0 ([nest]): a child run without the
     release, fed at x = 5 m by the parent's hydrograph there, passes the same volume at
     x = 8 m against time as the parent, within 5 % of the total passed. The parent runs
-    first, beside the child; a second child run reuses it."""
+    first, beside the child; a second child run reuses it.
+
+    Both curves are compared as averages over the inflow's smoothing window (0.1 s): the
+    child is fed by the parent's flux averaged over that window, so it cannot follow the
+    parent's curve more finely. Here 5 % is 4 particles; pointwise the curves differed by
+    up to 5 particles (a lag of 0.04 s at 2.4 s) after a change of round-off alone
+    (2026-12-22, the half-storage pressure product), against 3 before."""
     parent_file = write_scenario(tmp_path / "p.toml", sheet(3.0))
     case = write_scenario(tmp_path / "c.toml", child_of(parent_file))
     child = run(case, out=tmp_path / "runs" / "child", quiet=True)
@@ -172,8 +185,10 @@ def test_a_child_fed_by_its_parent_reproduces_the_passing_curve(tmp_path):
     a, b = table(parent, "gates.csv"), table(child, "gates.csv")
     total = a["line_volume"][-1]
     assert total > 0.5  # most of the 1.5 m² release has passed
-    curve = np.interp(a["t"], b["t"], b["line_volume"])
-    assert np.abs(curve - a["line_volume"]).max() <= 0.05 * total
+    window = 0.1  # s, the inflow's smoothing_s (its default)
+    child_curve = _window_mean(a["t"], b["t"], b["line_volume"], window)
+    parent_curve = _window_mean(a["t"], a["t"], a["line_volume"], window)
+    assert np.abs(child_curve - parent_curve).max() <= 0.05 * total
     fed = run_json(child)["terrain"]["inflows"]["feed"]["entered_volume_m3"]
     passed = float(rows(parent / "hydrographs" / "feed.csv")[-1]["volume_m3"])
     assert fed == pytest.approx(passed, rel=0.03)

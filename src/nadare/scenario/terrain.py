@@ -336,7 +336,6 @@ def build_terrain(
     static = _static_particles(s, built, cover_part)
     inflows = build_inflows(s, surface)
     _check_buffers_clear(s, inflows, fluid, static[:2])
-    _fix_cover_under_buffers(s, inflows, static[0], static[1])
     buffers = [f.initial_particles() for f in inflows]
     fluid = np.concatenate([fluid, *(b[0] for b in buffers)])
     # the flow's place before it starts: the release and the inflows' full buffers
@@ -1157,7 +1156,9 @@ def _overlaps(a: np.ndarray, b: np.ndarray, radius: float) -> bool:
 
 def _check_buffers_clear(s: Scenario, inflows, fluid: np.ndarray, static) -> None:
     """Lay each inflow's buffer on the snow cover; it may not overlap a release or a
-    structure (docs/nesting.md). ``static``: (positions, kinds) of the static particles."""
+    structure (docs/nesting.md). Then the cover under the buffers becomes bed
+    (_fix_cover_under_buffers, in place). ``static``: (positions, kinds) of the static
+    particles."""
     l0 = s.numerics.spacing_m
     position, kind = static
     cover = position[kind == Kind.ERODIBLE]
@@ -1170,6 +1171,7 @@ def _check_buffers_clear(s: Scenario, inflows, fluid: np.ndarray, static) -> Non
                     f"inflows.{i} ({f.name}): its buffer zone ({f.buffer:.3g} m upstream of "
                     f"the line) overlaps {what}; move the line, or the release or structure"
                 )
+    _fix_cover_under_buffers(s, inflows, position, kind)
 
 
 def _fix_cover_under_buffers(s: Scenario, inflows, position, kind) -> None:
