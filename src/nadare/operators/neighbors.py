@@ -98,6 +98,12 @@ def cell_keys(position: np.ndarray, radius: float, box_lo: np.ndarray, period: n
     return cell[:, 0] + dims[0] * (cell[:, 1] + dims[1] * cell[:, 2])
 
 
+@njit(cache=True, inline="always")
+def _linear(cell, i, dims):
+    """The linear index of particle i's cell (x fastest)."""
+    return cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
+
+
 @njit(cache=True)
 def _bin(position, edge_min, box_lo, period):
     """Cells of edge ≥ ``edge_min``; particles sorted by cell (counting sort, stable)."""
@@ -107,13 +113,13 @@ def _bin(position, edge_min, box_lo, period):
     ncell = dims[0] * dims[1] * dims[2]
     start = np.zeros(ncell + 1, dtype=np.int64)
     for i in range(n):
-        start[cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2]) + 1] += 1
+        start[_linear(cell, i, dims) + 1] += 1
     for c in range(ncell):
         start[c + 1] += start[c]
     fill = start[:-1].copy()
     order = np.empty(n, dtype=np.int32)
     for i in range(n):
-        c = cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
+        c = _linear(cell, i, dims)
         order[fill[c]] = i
         fill[c] += 1
     return (origin, edge, dims), cell, start, order
@@ -163,7 +169,7 @@ def _rows_near(cell, dims, period, seed, allowed, reach):
     k = 0
     for i in range(n):
         if seed[i]:
-            c = cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
+            c = _linear(cell, i, dims)
             if not marked[c] & 2:
                 marked[c] |= 2
                 centres[k] = i
@@ -179,7 +185,7 @@ def _rows_near(cell, dims, period, seed, allowed, reach):
     rows = np.zeros(n, dtype=np.uint8)
     for i in range(n):
         if allowed[i]:
-            rows[i] = marked[cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])] & 1
+            rows[i] = marked[_linear(cell, i, dims)] & 1
     return rows
 
 
@@ -284,7 +290,7 @@ def _upper_bounds(position, rows, cell, grid, start, period, reach, radius):
     k = 0
     for r in range(m):
         i = rows[r]
-        c = cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])
+        c = _linear(cell, i, dims)
         if slot[c] < 0:
             slot[c] = k
             first_row[k] = i
@@ -315,7 +321,7 @@ def _upper_bounds(position, rows, cell, grid, start, period, reach, radius):
     bound = np.empty(m, dtype=np.int64)
     for r in range(m):
         i = rows[r]
-        bound[r] = per_cell[slot[cell[i, 0] + dims[0] * (cell[i, 1] + dims[1] * cell[i, 2])]]
+        bound[r] = per_cell[slot[_linear(cell, i, dims)]]
     return bound
 
 

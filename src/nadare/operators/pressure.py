@@ -119,11 +119,12 @@ COMPACT_CHUNK = 64
 
 
 @njit(cache=True, inline="always")
-def _kept(coeff, index, local, a):
-    """1 if entry a of the neighbour list stays in the compact system (a non-zero
-    coefficient to a column that is an unknown), else 0: as an integer, so that the
-    loops add it instead of branching on it."""
-    return (coeff[a] != 0.0) & (local[index[a]] >= 0)
+def _kept(coeff, index, local, a, r, upper):
+    """1 if entry a of the neighbour list (in local row r) stays in the compact system (a
+    non-zero coefficient to a column that is an unknown, and with ``upper`` above the
+    diagonal), else 0: as an integer, so that the loops add it instead of branching."""
+    c = local[index[a]]
+    return (coeff[a] != 0.0) & (c >= 0) & ((not upper) | (c > r))
 
 
 @njit(parallel=True, cache=True)
@@ -159,7 +160,7 @@ def _compact(offset, index, coeff, diag, unknown, with_source=False, upper=False
         i = rows[r]
         c = 0
         for a in range(offset[i], offset[i + 1]):
-            c += _kept(coeff, index, local, a) & ((not upper) | (local[index[a]] > r))
+            c += _kept(coeff, index, local, a, r, upper)
         ptr[r + 1] = c
     for r in range(m):
         ptr[r + 1] += ptr[r]
@@ -180,7 +181,7 @@ def _compact(offset, index, coeff, diag, unknown, with_source=False, upper=False
             k = 0
             for a in range(offset[i], offset[i + 1]):
                 scratch[k] = a
-                k += _kept(coeff, index, local, a) & ((not upper) | (local[index[a]] > r))
+                k += _kept(coeff, index, local, a, r, upper)
             w = ptr[r]
             for e in range(k):
                 a = scratch[e]

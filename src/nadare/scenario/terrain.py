@@ -335,7 +335,7 @@ def build_terrain(
     )
     static = _static_particles(s, built, cover_part)
     inflows = build_inflows(s, surface)
-    _check_buffers_clear(s, inflows, fluid, static[:2])
+    _lay_buffers(s, inflows, fluid, static[:2])
     buffers = [f.initial_particles() for f in inflows]
     fluid = np.concatenate([fluid, *(b[0] for b in buffers)])
     # the flow's place before it starts: the release and the inflows' full buffers
@@ -1154,7 +1154,7 @@ def _overlaps(a: np.ndarray, b: np.ndarray, radius: float) -> bool:
     return bool(_near(a, b, radius).any())
 
 
-def _check_buffers_clear(s: Scenario, inflows, fluid: np.ndarray, static) -> None:
+def _lay_buffers(s: Scenario, inflows, fluid: np.ndarray, static) -> None:
     """Lay each inflow's buffer on the snow cover; it may not overlap a release or a
     structure (docs/nesting.md). Then the cover under the buffers becomes bed
     (_fix_cover_under_buffers, in place). ``static``: (positions, kinds) of the static
